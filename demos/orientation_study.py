@@ -1,0 +1,246 @@
+"""Orientation-set and step-size study for the 3D-H law (kernel issue, deliverable 2).
+
+Question: which orientation set (and which axial strain increment) keeps the
+material-point response of a drained triaxial test at 200 kPa to 25 % axial
+strain converged and smooth, at the lowest cost, whatever the loading axis?
+
+For every candidate set and for loading along x1 and along x3 we run
+isotropic compression to 200 kPa then drained triaxial compression with the
+material-point driver (the same event loop as the FE) and measure, against a
+fine reference run:
+
+* ``err_q``   -- max over the curve of |q - q_ref| / peak(q_ref)      (target < 2 %)
+* ``err_ev``  -- max over the curve of |eps_v - eps_v_ref| (absolute, in %)
+* ``drop``    -- largest one-step drop of q / peak(q)                 (target < 1 %)
+
+Symmetric copies of a meso-structure buckle in the same increment; on a product
+grid aligned with the loading axis whole classes go at once and q jumps. The
+``turned`` sets (a product grid turned by a fixed generic rotation) keep exact
+isotropy and align no class with x1, x2 or x3 (see h3d_fenicsx.orientations).
+
+The step-size study then runs the chosen set with increments from 1e-3 to 1e-5
+and compares each with the 1e-5 run (and with the fine reference).
+
+Run (about 10 minutes on one core; ``--quick`` for a smoke run)::
+
+    python demos/orientation_study.py            # writes demos/report/orientation_*.{csv,png}
+
+Outputs: a table on stdout, ``demos/report/orientation_study.csv``,
+``orientation_study.png``, ``step_study.csv``, ``step_study.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from h3d_fenicsx import drivers  # noqa: E402
+from h3d_fenicsx.orientations import orientation_set  # noqa: E402
+from h3d_fenicsx.parameters import default_parameters  # noqa: E402
+
+REPORT = Path(__file__).resolve().parent / "report"
+P0 = 200e3          # confining pressure (Pa)
+EPS_MAX = 0.25      # final axial strain
+TARGET_ERR_Q = 0.02  # error of q against the fine reference, fraction of the peak
+TARGET_DROP = 0.01   # largest one-step drop of q, fraction of the peak
+
+# Candidate sets, cheapest first within each family. "+sym" keeps one entry per class
+# of the exact 8-element symmetry group (normal projection): same answer, 8x cheaper.
+CANDIDATES = [
+    "product:8x8x8",          # the paper-style grid (512 entries, no reduction)
+    "product:8x8x8+sym",
+    "product:12x12x12+sym",
+    "product:16x16x16+sym",
+    "product:24x24x24+sym",
+    "turned:8x8x8+sym",
+    "turned:12x12x12+sym",
+    "turned:16x16x16+sym",
+    "turned:20x20x20+sym",
+    "turned:24x24x24+sym",
+]
+REFERENCE = "turned:40x40x40+sym"    # 8000 entries
+QUICK = (["product:8x8x8+sym", "turned:8x8x8+sym", "turned:12x12x12+sym"],
+         "turned:16x16x16+sym")
+
+
+def run(orientations: str, axis: str, d_eps: float, progress: int | None = None):
+    """Isotropic compression to P0 then drained triaxial to EPS_MAX; returns results."""
+    params = default_parameters().with_overrides(orientations=orientations)
+    material = drivers.make_h3d_material(params)
+    opt = drivers.DriverOptions(progress_every=progress)
+    t0 = time.perf_counter()
+    res = drivers.isotropic_then_drained(material, P0, EPS_MAX, d_eps, axis=axis, options=opt)
+    res.meta["wall"] = time.perf_counter() - t0
+    return res
+
+
+def compare(res, ref) -> dict:
+    """Error measures of ``res`` against ``ref`` (on the coarser of the two grids)."""
+    q_ref = np.interp(res.eps_a, ref.eps_a, ref.q)
+    ev_ref = np.interp(res.eps_a, ref.eps_a, ref.eps_v)
+    peak_ref = float(ref.q.max())
+    return {
+        "err_q": float(np.max(np.abs(res.q - q_ref)) / peak_ref),
+        "err_ev": float(np.max(np.abs(res.eps_v - ev_ref))),
+        "drop": largest_drop(res),
+    }
+
+
+def largest_drop(res) -> float:
+    """Largest one-step drop of q, as a fraction of the peak of q."""
+    return float(max(0.0, np.max(-np.diff(res.q))) / res.q.max())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--d-eps", type=float, default=1e-4, help="axial increment of the set study")
+    ap.add_argument("--quick", action="store_true", help="a small smoke run")
+    ap.add_argument("--skip-steps", action="store_true", help="skip the step-size study")
+    ap.add_argument("--chosen", default=None, help="set for the step-size study (default: pick)")
+    args = ap.parse_args(argv)
+    REPORT.mkdir(parents=True, exist_ok=True)
+    candidates, reference = (QUICK if args.quick else (CANDIDATES, REFERENCE))
+    axes = ("x1", "x3")
+
+    # 1. The fine reference, for each axis (same increment as the candidates, so that
+    #    the difference measures the orientation quadrature only).
+    refs = {}
+    for axis in axes:
+        refs[axis] = run(reference, axis, args.d_eps)
+        print(f"reference {reference} axis {axis}: peak q {refs[axis].q.max() / 1e3:.1f} kPa "
+              f"({refs[axis].meta['wall']:.0f} s)", flush=True)
+
+    # 2. The candidates.
+    rows, curves = [], {}
+    print(f"\n{'set':24s} {'n':>5s} {'axis':>4s} {'err_q %':>8s} {'err_ev %':>9s} "
+          f"{'drop %':>7s} {'events':>7s} {'time s':>7s}")
+    for name in candidates:
+        n = orientation_set(name).size
+        for axis in axes:
+            res = run(name, axis, args.d_eps)
+            m = compare(res, refs[axis])
+            curves[name, axis] = res
+            rows.append({"set": name, "n": n, "axis": axis, **m,
+                         "events": int(res.events.sum()), "time_s": res.meta["wall"]})
+            print(f"{name:24s} {n:5d} {axis:>4s} {100 * m['err_q']:8.2f} "
+                  f"{100 * m['err_ev']:9.3f} {100 * m['drop']:7.2f} {rows[-1]['events']:7d} "
+                  f"{res.meta['wall']:7.1f}", flush=True)
+    _write_csv(REPORT / "orientation_study.csv", rows)
+
+    # 3. Pick: the cheapest set meeting both targets for both axes.
+    ok = {}
+    for r in rows:
+        good = r["err_q"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
+        ok[r["set"]] = ok.get(r["set"], True) and good
+    passing = sorted((orientation_set(s).size, s) for s, g in ok.items() if g)
+    chosen = args.chosen or (passing[0][1] if passing else reference)
+    print(f"\nsets meeting err_q < {100 * TARGET_ERR_Q:g} % and drop < {100 * TARGET_DROP:g} % "
+          f"on both axes: {', '.join(s for _, s in passing) or 'none'}")
+    print(f"chosen default set: {chosen} ({orientation_set(chosen).size} entries)")
+    _plot_sets(rows, curves, refs, REPORT / "orientation_study.png")
+
+    # 4. Step-size study with the chosen set (both axes), against its own 1e-5 run and
+    #    against the fine reference set.
+    if not args.skip_steps:
+        steps = [1e-3, 5e-4, 2e-4, 1e-4, 5e-5] if args.quick else \
+            [1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5]
+        srows, scurves = [], {}
+        print(f"\nstep study, set {chosen}\n{'d_eps':>8s} {'axis':>4s} {'err_q %':>8s} "
+              f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 24-25%':>10s} {'vs fine %':>9s} "
+              f"{'time s':>7s}")
+        for axis in axes:
+            for d in steps:
+                scurves[d, axis] = run(chosen, axis, d)
+            finest = scurves[steps[-1], axis]
+            for d in steps:
+                res = scurves[d, axis]
+                m = compare(res, finest)
+                vs_fine = compare(res, refs[axis])["err_q"] if d >= args.d_eps else np.nan
+                sel = res.eps_a >= 0.24 - 1e-12
+                srows.append({"d_eps": d, "axis": axis, **m,
+                              "q_over_p_24_25": float(np.mean(res.q_over_p[sel])),
+                              "err_q_vs_fine_set": vs_fine, "time_s": res.meta["wall"]})
+                print(f"{d:8.0e} {axis:>4s} {100 * m['err_q']:8.2f} {100 * m['err_ev']:9.3f} "
+                      f"{100 * m['drop']:7.2f} {srows[-1]['q_over_p_24_25']:10.4f} "
+                      f"{100 * vs_fine:9.2f} {res.meta['wall']:7.1f}", flush=True)
+        _write_csv(REPORT / "step_study.csv", srows)
+        _plot_steps(srows, scurves, chosen, REPORT / "step_study.png")
+    return 0
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {path}")
+
+
+def _plot_sets(rows, curves, refs, path: Path) -> None:
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    for axis, mk in (("x1", "o"), ("x3", "s")):
+        for fam, ls in (("product", "--"), ("turned", "-")):
+            sel = [r for r in rows if r["axis"] == axis and r["set"].startswith(fam)
+                   and r["set"].endswith("+sym")]
+            n = [r["n"] for r in sel]
+            ax[0, 0].loglog(n, [100 * r["err_q"] for r in sel], ls, marker=mk,
+                            label=f"{fam}, axis {axis}")
+            ax[0, 1].loglog(n, [max(100 * r["drop"], 1e-3) for r in sel], ls, marker=mk,
+                            label=f"{fam}, axis {axis}")
+    ax[0, 0].axhline(100 * TARGET_ERR_Q, color="k", lw=0.8)
+    ax[0, 1].axhline(100 * TARGET_DROP, color="k", lw=0.8)
+    ax[0, 0].set(xlabel="orientations (after symmetry reduction)",
+                 ylabel="max |q - q_ref| / peak (%)")
+    ax[0, 1].set(xlabel="orientations (after symmetry reduction)",
+                 ylabel="largest one-step drop of q / peak (%)")
+    ax[0, 0].legend(fontsize=8)
+    for j, axis in enumerate(("x1", "x3")):
+        a = ax[1, j]
+        a.plot(100 * refs[axis].eps_a, refs[axis].q / 1e3, "k", lw=2, label="reference")
+        for (name, ax_), res in curves.items():
+            if ax_ == axis and name in ("product:8x8x8", "turned:8x8x8+sym",
+                                        "turned:16x16x16+sym"):
+                a.plot(100 * res.eps_a, res.q / 1e3, lw=0.9, label=name)
+        a.set(xlabel="axial strain (%)", ylabel="q (kPa)", title=f"loading along {axis}")
+        a.legend(fontsize=8)
+    for a in ax.flat:
+        a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def _plot_steps(srows, scurves, chosen, path: Path) -> None:
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    for axis, mk in (("x1", "o"), ("x3", "s")):
+        sel = [r for r in srows if r["axis"] == axis]
+        ax[0].loglog([r["d_eps"] for r in sel[:-1]], [100 * r["err_q"] for r in sel[:-1]],
+                     marker=mk, label=f"axis {axis}")
+    ax[0].axhline(100 * TARGET_ERR_Q, color="k", lw=0.8)
+    ax[0].set(xlabel="axial strain increment", ylabel="max |q - q(finest)| / peak (%)",
+              title=chosen)
+    ax[0].legend()
+    for (d, axis), res in scurves.items():
+        if axis == "x1":
+            ax[1].plot(100 * res.eps_a, res.q_over_p, lw=0.9, label=f"{d:.0e}")
+    ax[1].set(xlabel="axial strain (%)", ylabel="q/p", title="axis x1")
+    ax[1].legend(fontsize=8)
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

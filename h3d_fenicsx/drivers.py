@@ -1,0 +1,1103 @@
+"""Material-point drivers: homogeneous laboratory tests on any :class:`Material`.
+
+The drivers run one material point through the classical element tests of soil
+mechanics -- isotropic compression, drained and undrained (constant volume)
+triaxial compression, oedometric compression and a general mixed stress/strain
+path -- using only the batched interface of :mod:`h3d_fenicsx.material`. They
+are the reference the finite element solve is compared with, step for step, so
+they follow the FE bookkeeping exactly:
+
+* the total strain is the running sum of the committed step increments (never
+  recomputed as ``i * d_eps``);
+* a step is solved by Newton on the unknown (stress-controlled) strain
+  components with the material tangent, and a state is committed only after the
+  controlled stresses are met (``tol`` relative, default 1e-8, i.e. well inside
+  the 1e-6 the tests ask for); a step that fails (no convergence, non-finite
+  stress, singular tangent) is cut in halves and retried from the committed
+  state, down to a minimum fraction, after which :class:`ConvergenceError` is
+  raised -- a non-converged state is never committed;
+* laws with discontinuous events (buckling of meso-structures in the 3D-H law,
+  see the module docstring of :mod:`h3d_fenicsx.material`) are driven by the
+  event loop of the kernel issue: solve with the event set frozen -> commit ->
+  ``pending_events`` -> ``commit_events`` on the committed state ->
+  re-equilibrate at the same strain of the strain-controlled components (zero
+  increment there, the stress-controlled ones free) -> repeat (bounded) -> next
+  increment.
+
+Conventions. The material side is tension positive, Mandel order
+``(xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy)``. Everything the drivers *report*
+or take as soil-mechanics input follows the laboratory convention: compression
+positive, tensor (not Mandel, not engineering) shear components, the axial
+strain ``eps_a`` counted from the start of the test (for the triaxial tests:
+from the start of axial loading), ``q = sigma_a - sigma_r`` and
+``p = (sigma_a + 2 sigma_r)/3`` with ``sigma_r`` the mean of the two lateral
+stresses (paper section 4, eq. 21 for the link of q/p with a friction angle).
+Stresses are in Pa.
+
+Usage from Python::
+
+    from h3d_fenicsx.drivers import isotropic_then_drained
+    res = isotropic_then_drained(material, p0=200e3, eps_a_max=0.25, d_eps=1e-4)
+    res.q, res.eps_v, res.e       # arrays, one entry per step (entry 0 = start)
+
+and from the command line::
+
+    python -m h3d_fenicsx.drivers drained --material elastic --p0 200e3 \
+        --eps-max 0.01 --d-eps 1e-4 --out results/drained
+
+(``h3d-point`` is the same entry point once the package is installed.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from h3d_fenicsx.material import Material
+
+#: Loading axis name -> index of the axial normal component.
+AXES = {"x1": 0, "x2": 1, "x3": 2}
+#: Names of the six components, in Mandel order.
+COMPONENTS = ("xx", "yy", "zz", "yz", "xz", "xy")
+#: Mandel index of the shear component between axes i and j.
+_SHEAR_INDEX = {(1, 2): 3, (0, 2): 4, (0, 1): 5}
+_SQRT2 = math.sqrt(2.0)
+#: Soil-tensor components (compression positive) from material Mandel components.
+_TO_SOIL = -np.array([1.0, 1.0, 1.0, 1.0 / _SQRT2, 1.0 / _SQRT2, 1.0 / _SQRT2])
+#: Names tried, in order, for the void ratio among the material's quantities.
+_VOID_RATIO_NAMES = ("void_ratio", "e")
+
+
+class DriverError(RuntimeError):
+    """A material-point run could not be completed (bad input or failure)."""
+
+
+class ConvergenceError(DriverError):
+    """A step could not be converged even with the smallest allowed increment."""
+
+
+# --------------------------------------------------------------------------------------
+# Step controls (material convention)
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class StepControl:
+    """One load step, in the material's convention (tension positive, Mandel).
+
+    The strain increment of the step is ``deps = fixed + free @ u`` where ``u``
+    (``k`` unknowns) is found by Newton so that ``rows @ stress = target`` at
+    the end of the step. Per-component mixed control is the special case where
+    ``free`` holds the unit columns of the stress-controlled components and
+    ``rows`` the matching unit rows; the undrained test uses the combination
+    ``eps_2 - eps_3`` as unknown and ``sigma_2 - sigma_3 = 0`` as condition.
+
+    Attributes:
+        fixed: Prescribed part of the strain increment, shape (6,).
+        free: Directions of the unknown strain increments, shape (6, k).
+        rows: Controlled stress combinations, shape (k, 6).
+        target: Their values at the end of the step, shape (k,).
+        key: Name of the control.
+        predict: Start Newton from the converged unknowns of the previous step
+            with the same key (scaled to the step); re-equilibration steps after
+            events start from zero instead.
+    """
+
+    fixed: np.ndarray
+    free: np.ndarray
+    rows: np.ndarray
+    target: np.ndarray
+    key: str = "step"
+    predict: bool = True
+
+    def __post_init__(self):
+        self.fixed = np.asarray(self.fixed, dtype=np.float64).reshape(6)
+        self.free = np.asarray(self.free, dtype=np.float64).reshape(6, -1)
+        k = self.free.shape[1]
+        self.rows = np.asarray(self.rows, dtype=np.float64).reshape(k, 6)
+        self.target = np.asarray(self.target, dtype=np.float64).reshape(k)
+        for name in ("fixed", "free", "rows", "target"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise DriverError(f"step control '{self.key}': {name} is not finite")
+
+    @property
+    def n_unknowns(self) -> int:
+        return self.free.shape[1]
+
+    def at_rest(self) -> StepControl:
+        """The re-equilibration step: same stress targets, zero prescribed strain."""
+        return StepControl(np.zeros(6), self.free, self.rows, self.target, self.key + ":rest",
+                           predict=False)
+
+
+def component_control(strain_increment, stress_target, key="mixed") -> StepControl:
+    """Per-component mixed control in the material convention.
+
+    Args:
+        strain_increment: Six values (Mandel, tension positive); ``None`` or NaN
+            marks a stress-controlled component.
+        stress_target: Six values (Mandel, tension positive); used only where the
+            strain is not prescribed.
+        key: Name of the control.
+    """
+    strain_increment = [np.nan if v is None else float(v) for v in strain_increment]
+    fixed = np.nan_to_num(np.array(strain_increment), nan=0.0)
+    stress_ctrl = [i for i in range(6) if math.isnan(strain_increment[i])]
+    eye = np.eye(6)
+    target = np.array([float(stress_target[i]) for i in stress_ctrl])
+    return StepControl(fixed, eye[:, stress_ctrl], eye[stress_ctrl, :], target, key)
+
+
+# --------------------------------------------------------------------------------------
+# Options, per-step information and results
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class DriverOptions:
+    """Numerical options of the drivers.
+
+    Attributes:
+        tol: Relative tolerance on the controlled stresses (relative to the
+            largest of the targets and the current mean stress).
+        max_iter: Newton iterations per attempt before the step is cut.
+        max_cuts: A step may be halved this many times (minimum fraction of a
+            step 2**-max_cuts) before :class:`ConvergenceError`.
+        max_event_rounds: Event-commit/re-equilibrate rounds allowed after one
+            committed (sub-)step before :class:`DriverError`.
+        shear: ``"stress"`` (default): shear stresses held at zero, shear
+            strains free -- the homogeneous solution of a specimen between
+            smooth platens, as in the FE; ``"strain"``: shear strains held at
+            zero.
+        progress_every: Print a progress line to stderr every N steps (None:
+            silent).
+        n_substeps: If given, set ``material.n_substeps`` before the run (the
+            number of explicit sub-steps per step, fixed for the whole step).
+        on_step: Called as ``on_step(step, driver)`` after every recorded step
+            (step 0 = the starting state), e.g. to keep snapshots of the state.
+        axisymmetric: Tie the two lateral strains together (one unknown, their
+            mean stress controlled) and hold the shear strains at zero. The fast
+            path for orientation sets valid only for loading axisymmetric about
+            the axis (``axisym:*`` sets, axis x1); for an isotropic law the answer
+            is the same as without it.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 25
+    max_cuts: int = 12
+    max_event_rounds: int = 200
+    shear: str = "stress"
+    progress_every: int | None = None
+    n_substeps: int | None = None
+    on_step: Callable[[int, PointDriver], None] | None = None
+    axisymmetric: bool = False
+
+    def __post_init__(self):
+        if not (math.isfinite(self.tol) and 0.0 < self.tol < 1e-2):
+            raise DriverError(f"tol = {self.tol!r} is not allowed: it must be in (0, 1e-2)")
+        for name in ("max_iter", "max_cuts", "max_event_rounds"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise DriverError(f"{name} = {v!r} is not allowed: it must be an integer >= 1")
+        if self.shear not in ("stress", "strain"):
+            raise DriverError(f"shear = {self.shear!r} is not allowed: use 'stress' or 'strain'")
+        if self.progress_every is not None and not (
+            isinstance(self.progress_every, int) and self.progress_every >= 1
+        ):
+            raise DriverError(f"progress_every = {self.progress_every!r}: must be an integer >= 1")
+        if self.n_substeps is not None and not (
+            isinstance(self.n_substeps, int) and self.n_substeps >= 1
+        ):
+            raise DriverError(f"n_substeps = {self.n_substeps!r}: must be an integer >= 1")
+
+
+@dataclass
+class StepInfo:
+    """What one (full) step took."""
+
+    iterations: int = 0
+    evaluations: int = 0
+    events: int = 0
+    event_rounds: int = 0
+    cuts: int = 0
+
+
+@dataclass
+class PointResults:
+    """Per-step record of a material-point run (entry 0 = the starting state).
+
+    All arrays in the soil convention (compression positive, Pa, tensor shear).
+
+    Attributes:
+        test: Name of the test.
+        axis: Loading axis (``"x1"``, ``"x2"`` or ``"x3"``).
+        eps_a: Axial strain from the start of the test.
+        q: Deviatoric stress ``sigma_a - sigma_r``.
+        p: Mean stress.
+        eps_v: Volumetric strain from the start of the test.
+        e: Void ratio (None if the law does not provide one).
+        q_over_p: q/p (NaN where p = 0).
+        strain: Total strain (sum of committed increments) [n, 6], order xx..xy.
+        stress: Stress [n, 6].
+        quantities: The material's named quantities, each [n].
+        iterations, evaluations, events, event_rounds, cuts: per step (int).
+        state: The committed state at the end of the run, shape (1, m).
+        initial_state: The state the run started from, shape (1, m).
+        end_strain: Total strain at the end, material convention (Mandel,
+            tension positive): pass it as ``strain=`` to continue the run.
+        meta: Inputs of the run (material description, increments, ...).
+        preload: The results of the preloading run (isotropic compression), if any.
+    """
+
+    test: str
+    axis: str
+    eps_a: np.ndarray
+    q: np.ndarray
+    p: np.ndarray
+    eps_v: np.ndarray
+    e: np.ndarray | None
+    q_over_p: np.ndarray
+    strain: np.ndarray
+    stress: np.ndarray
+    quantities: dict[str, np.ndarray]
+    iterations: np.ndarray
+    evaluations: np.ndarray
+    events: np.ndarray
+    event_rounds: np.ndarray
+    cuts: np.ndarray
+    state: np.ndarray
+    initial_state: np.ndarray
+    end_strain: np.ndarray
+    meta: dict = field(default_factory=dict)
+    preload: PointResults | None = None
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps (rows minus the starting row)."""
+        return len(self.eps_a) - 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The CSV columns, in order."""
+        cols: dict[str, np.ndarray] = {
+            "step": np.arange(len(self.eps_a)),
+            "eps_a": self.eps_a,
+            "q_Pa": self.q,
+            "p_Pa": self.p,
+            "eps_v": self.eps_v,
+            "e": self.e if self.e is not None else np.full(len(self.eps_a), np.nan),
+            "q_over_p": self.q_over_p,
+        }
+        for k, c in enumerate(COMPONENTS):
+            cols[f"eps_{c}"] = self.strain[:, k]
+        for k, c in enumerate(COMPONENTS):
+            cols[f"sig_{c}_Pa"] = self.stress[:, k]
+        for name, v in self.quantities.items():
+            cols[name] = v
+        cols["newton_iterations"] = self.iterations
+        cols["evaluations"] = self.evaluations
+        cols["events"] = self.events
+        cols["event_rounds"] = self.event_rounds
+        cols["cuts"] = self.cuts
+        return cols
+
+    def to_csv(self, path) -> Path:
+        """Write the record as CSV (full precision, ``%.17g``); return the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cols = self.columns()
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(list(cols))
+            for i in range(len(self.eps_a)):
+                w.writerow([_fmt(cols[c][i]) for c in cols])
+        return path
+
+    def plot(self, path, title: str | None = None) -> Path:
+        """Save a 2x3 panel (q, eps_v, q/p, e against eps_a; q-p; e-log p) as PNG."""
+        return plot_results([self], path, title=title)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.17g}"
+
+
+def read_csv(path) -> dict[str, np.ndarray]:
+    """Read a CSV written by :meth:`PointResults.to_csv` as ``column -> array``."""
+    with Path(path).open() as f:
+        rows = list(csv.reader(f))
+    header, data = rows[0], np.array(rows[1:], dtype=np.float64)
+    return {h: data[:, j] for j, h in enumerate(header)}
+
+
+# --------------------------------------------------------------------------------------
+# The driver
+# --------------------------------------------------------------------------------------
+
+
+class PointDriver:
+    """Drives one material point through a sequence of steps (see module docstring).
+
+    Args:
+        material: Any :class:`Material`.
+        state: Committed starting state, shape (1, m) or (m,); default the
+            material's unloaded state.
+        options: :class:`DriverOptions`.
+        strain: Total strain of the starting state (material convention), so
+            that a run continued from a preload keeps summing increments.
+    """
+
+    def __init__(self, material: Material, state=None, options: DriverOptions | None = None,
+                 strain=None):
+        if not isinstance(material, Material):
+            raise DriverError(f"material must be a Material, got {type(material).__name__}")
+        self.material = material
+        self.options = options or DriverOptions()
+        if self.options.n_substeps is not None:
+            material.n_substeps = self.options.n_substeps
+        m = material.state_size
+        if state is None:
+            state = material.initial_state(1)
+        state = np.ascontiguousarray(np.asarray(state, dtype=np.float64).reshape(1, m)).copy()
+        self.state = state
+        self.strain = np.zeros(6) if strain is None else np.asarray(strain, float).copy()
+        self.stress = np.ascontiguousarray(material.stress_of(self.state), dtype=np.float64)[0]
+        # Work arrays, reused by every evaluation (n = 1 point).
+        self._deps = np.zeros((1, 6))
+        self._sig = np.zeros((1, 6))
+        self._tan = np.zeros((1, 6, 6))
+        self._st1 = np.zeros((1, m))
+        self._predictor: dict[str, np.ndarray] = {}
+
+    # -- one evaluation of the law ------------------------------------------------------
+    def _evaluate(self, deps: np.ndarray):
+        self._deps[0] = deps
+        self.material.update(self._deps, self.state, self._sig, self._tan, self._st1)
+        return self._sig[0], self._tan[0]
+
+    def _solve(self, control: StepControl, frac: float, target: np.ndarray, ref: float):
+        """Newton with backtracking from the committed state; (ok, u, iters, evals)."""
+        opt = self.options
+        k = control.n_unknowns
+        fixed = control.fixed * frac
+        A, B = control.free, control.rows
+        u = np.zeros(k)
+        if control.predict and control.key in self._predictor:
+            u = self._predictor[control.key] * frac
+        evals = 1
+        sig, tan = self._evaluate(fixed + A @ u)
+        if k == 0:
+            ok = bool(np.all(np.isfinite(sig)))
+            return ok, u, 0, evals
+        if not np.all(np.isfinite(sig)) and np.any(u != 0.0):
+            # A bad predictor must not cost a cut: restart from u = 0.
+            u = np.zeros(k)
+            sig, tan = self._evaluate(fixed)
+            evals += 1
+        r = B @ sig - target
+        norm = np.max(np.abs(r)) if np.all(np.isfinite(r)) else np.inf
+        for it in range(opt.max_iter + 1):
+            if not np.isfinite(norm):
+                return False, u, it, evals
+            if norm <= opt.tol * ref:
+                return True, u, it, evals
+            if it == opt.max_iter:
+                break
+            jac = B @ tan @ A
+            try:
+                du = np.linalg.solve(jac, -r)
+            except np.linalg.LinAlgError:
+                return False, u, it, evals
+            if not np.all(np.isfinite(du)):
+                return False, u, it, evals
+            # Backtracking: a piecewise-smooth law (contacts switching between
+            # sticking and sliding) can make a full Newton step overshoot.
+            lam = 1.0
+            for _ in range(6):
+                u_try = u + lam * du
+                sig, tan = self._evaluate(fixed + A @ u_try)
+                evals += 1
+                r_try = B @ sig - target
+                n_try = np.max(np.abs(r_try)) if np.all(np.isfinite(r_try)) else np.inf
+                if n_try < norm:
+                    break
+                lam *= 0.5
+            u, r, norm = u_try, r_try, n_try
+        return False, u, opt.max_iter, evals
+
+    def _reference(self, control: StepControl, target: np.ndarray) -> float:
+        ref = max(np.max(np.abs(control.target), initial=0.0), np.max(np.abs(target), initial=0.0),
+                  abs(float(np.mean(self.stress[:3]))))
+        return ref if ref > 0.0 else 1e-300
+
+    def _advance(self, control: StepControl, info: StepInfo, handle_events: bool) -> None:
+        """Complete ``control`` from the committed state, cutting on failure.
+
+        After each committed sub-step the event loop runs (if ``handle_events``);
+        without it (re-equilibration), the step stops early when events are
+        pending so that the caller commits them first.
+
+        Returns True if the step was completed, False if stopped at pending events.
+        """
+        opt = self.options
+        remaining = 1.0  # fraction of the step still to do (sums of powers of 2: exact)
+        size = 1.0
+        ncut = 0
+        while remaining > 0.0:
+            f = min(size, remaining)
+            # Stress targets are approached linearly from the committed value.
+            current = control.rows @ self.stress
+            target = current + (f / remaining) * (control.target - current)
+            ref = self._reference(control, target)
+            ok, u, its, evals = self._solve(control, f, target, ref)
+            info.iterations += its
+            info.evaluations += evals
+            if not ok:
+                ncut += 1
+                info.cuts += 1
+                if ncut > opt.max_cuts:
+                    raise ConvergenceError(
+                        f"step '{control.key}' did not converge with the smallest increment "
+                        f"(fraction {f:.3g} of the step, prescribed strain increment "
+                        f"{np.array2string(control.fixed * f, precision=3)}, stress target "
+                        f"{np.array2string(target, precision=6)}, tol {opt.tol:g}, "
+                        f"{opt.max_iter} iterations); the state was not committed"
+                    )
+                size = f * 0.5
+                continue
+            # Converged: commit (the only place the state changes).
+            deps = control.fixed * f + control.free @ u
+            self.state[...] = self._st1
+            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+            self.strain = self.strain + deps
+            if control.predict and control.n_unknowns:
+                self._predictor[control.key] = u / f
+            remaining -= f
+            if handle_events:
+                self._event_loop(control, info)
+            elif int(np.sum(self.material.pending_events(self.state))) > 0:
+                return False
+            size = min(1.0, 2.0 * size)  # grow back after an easy sub-step
+        return True
+
+    def _event_loop(self, control: StepControl, info: StepInfo) -> None:
+        """Commit pending events and re-equilibrate at the same strain, until none."""
+        rest = control.at_rest()
+        rounds = 0
+        while True:
+            pending = int(np.sum(self.material.pending_events(self.state)))
+            if pending == 0:
+                return
+            rounds += 1
+            if rounds > self.options.max_event_rounds:
+                raise DriverError(
+                    f"event loop did not settle after {self.options.max_event_rounds} rounds "
+                    f"({pending} events still pending) in step '{control.key}'"
+                )
+            info.events += int(self.material.commit_events(self.state))
+            info.event_rounds += 1
+            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+            self._advance(rest, info, handle_events=False)
+
+    def step(self, control: StepControl) -> StepInfo:
+        """Run one step (with cuts and the event loop); return what it took."""
+        info = StepInfo()
+        self._advance(control, info, handle_events=True)
+        return info
+
+    def quantities(self) -> dict[str, float]:
+        return {k: float(np.asarray(v).reshape(-1)[0])
+                for k, v in self.material.quantities(self.state).items()}
+
+
+# --------------------------------------------------------------------------------------
+# Recording
+# --------------------------------------------------------------------------------------
+
+
+class _Recorder:
+    """Collects one row per step in the soil convention."""
+
+    def __init__(self, driver: PointDriver, test: str, axis: str, meta: dict):
+        self.driver, self.test, self.axis, self.meta = driver, test, axis, meta
+        self.a = AXES[axis]
+        self.strain0 = driver.strain * _TO_SOIL
+        self.initial_state = driver.state.copy()
+        self.rows: list = []
+        self.t0 = time.perf_counter()
+        self.add(StepInfo())
+
+    def add(self, info: StepInfo) -> None:
+        d = self.driver
+        self.rows.append((d.strain * _TO_SOIL, d.stress * _TO_SOIL, d.quantities(), info))
+        every = d.options.progress_every
+        n = len(self.rows) - 1
+        if d.options.on_step is not None:
+            d.options.on_step(n, d)
+        if every and n > 0 and n % every == 0:
+            eps, sig = self.rows[-1][0], self.rows[-1][1]
+            a = self.a
+            r = [i for i in range(3) if i != a]
+            q = sig[a] - 0.5 * (sig[r[0]] + sig[r[1]])
+            print(f"[{self.test}] step {n:6d}  eps_a {eps[a] - self.strain0[a]:+.5f}  "
+                  f"q {q / 1e3:10.3f} kPa  p {np.mean(sig[:3]) / 1e3:10.3f} kPa  "
+                  f"it {info.iterations:2d}  events {info.events:4d}  cuts {info.cuts}  "
+                  f"{time.perf_counter() - self.t0:7.1f} s", file=sys.stderr, flush=True)
+
+    def results(self) -> PointResults:
+        strain = np.array([r[0] for r in self.rows])
+        stress = np.array([r[1] for r in self.rows])
+        a = self.a
+        lat = [i for i in range(3) if i != a]
+        sig_r = 0.5 * (stress[:, lat[0]] + stress[:, lat[1]])
+        q = stress[:, a] - sig_r
+        p = (stress[:, a] + 2.0 * sig_r) / 3.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            qp = np.where(p != 0.0, q / np.where(p != 0.0, p, 1.0), np.nan)
+        names = list(self.rows[0][2])
+        quants = {k: np.array([r[2][k] for r in self.rows]) for k in names}
+        e = next((quants[k] for k in _VOID_RATIO_NAMES if k in quants), None)
+        infos = [r[3] for r in self.rows]
+
+        def ints(name):
+            return np.array([getattr(i, name) for i in infos], dtype=np.int64)
+
+        return PointResults(
+            test=self.test, axis=self.axis,
+            eps_a=strain[:, a] - self.strain0[a],
+            q=q, p=p,
+            eps_v=strain[:, :3].sum(axis=1) - self.strain0[:3].sum(),
+            e=e, q_over_p=qp, strain=strain, stress=stress, quantities=quants,
+            iterations=ints("iterations"), evaluations=ints("evaluations"),
+            events=ints("events"), event_rounds=ints("event_rounds"), cuts=ints("cuts"),
+            state=self.driver.state.copy(), initial_state=self.initial_state,
+            end_strain=self.driver.strain.copy(),
+            meta=dict(self.meta, wall_time_s=time.perf_counter() - self.t0),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------
+
+
+def _check_axis(axis: str) -> int:
+    if axis not in AXES:
+        raise DriverError(f"axis = {axis!r} is not allowed: use one of {', '.join(AXES)}")
+    return AXES[axis]
+
+
+def _check_positive(name: str, value, unit: str = "") -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DriverError(f"{name} = {value!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise DriverError(f"{name} = {value!r}{unit} is not allowed: it must be finite and > 0")
+    return v
+
+
+def _check_count(name: str, value) -> int:
+    if not (isinstance(value, (int, np.integer)) and value >= 1):
+        raise DriverError(f"{name} = {value!r} is not allowed: it must be an integer >= 1")
+    return int(value)
+
+
+def _n_increments(eps_a_max: float, d_eps: float) -> int:
+    """Number of axial increments of size d_eps to reach eps_a_max (last one may be exact)."""
+    n = eps_a_max / d_eps
+    n_round = round(n)
+    if abs(n - n_round) <= 1e-9 * max(1.0, n):
+        return max(1, int(n_round))
+    raise DriverError(
+        f"eps_a_max = {eps_a_max!r} is not a whole number of increments d_eps = {d_eps!r} "
+        f"({n:.6g}); strain = sum of equal increments, as in the FE"
+    )
+
+
+def _lateral(a: int) -> tuple[int, int]:
+    r = [i for i in range(3) if i != a]
+    return r[0], r[1]
+
+
+def _shear_control(opt: DriverOptions):
+    """Unknown columns / rows for the shear components (zero stress), or none."""
+    if opt.shear == "strain" or opt.axisymmetric:
+        return [], []
+    return [3, 4, 5], [3, 4, 5]
+
+
+# --------------------------------------------------------------------------------------
+# The tests
+# --------------------------------------------------------------------------------------
+
+
+def isotropic_compression(material: Material, p0: float, n_steps: int = 20, state=None,
+                          options: DriverOptions | None = None, axis: str = "x1",
+                          strain=None) -> PointResults:
+    """Isotropic compression to ``p0`` (stress controlled, all six components).
+
+    The mean stress is raised in ``n_steps`` equal increments from the starting
+    state (default: the unloaded state, paper section 4.2: meso-structures
+    stress-free at alpha0, then isotropic compression to the confining
+    pressure); the shear stresses are held at zero.
+
+    Args:
+        material: Any :class:`Material`.
+        p0: Final isotropic pressure (Pa, compression positive), > 0.
+        n_steps: Number of stress increments.
+        state: Starting state (default the unloaded state).
+        options: :class:`DriverOptions`.
+        axis: Axis used for eps_a / q in the record.
+        strain: Total strain of ``state`` (material convention), default zero.
+
+    Returns:
+        :class:`PointResults`; ``.state`` is the committed state at p0.
+    """
+    p0 = _check_positive("p0", p0, " Pa")
+    n_steps = _check_count("n_steps", n_steps)
+    _check_axis(axis)
+    opt = options or DriverOptions()
+    drv = PointDriver(material, state, opt, strain)
+    rec = _Recorder(drv, "isotropic", axis, {"p0": p0, "n_steps": n_steps,
+                                              **material.describe()})
+    start = -drv.stress.copy()  # soil convention, Mandel
+    a = AXES[axis]
+    r1, r2 = _lateral(a)
+    eye = np.eye(6)
+    cols, rows = _shear_control(opt)
+    for i in range(1, n_steps + 1):
+        # Linear path from the starting stress to (p0, p0, p0, 0, 0, 0).
+        s = start + (i / n_steps) * (np.array([p0, p0, p0, 0, 0, 0]) - start)
+        if opt.axisymmetric:  # unknowns: axial strain, common lateral strain
+            free = np.column_stack([eye[a], eye[r1] + eye[r2]])
+            rws = np.vstack([eye[a], 0.5 * (eye[r1] + eye[r2])])
+            tgt = -np.array([s[a], 0.5 * (s[r1] + s[r2])])
+        else:  # all normal components (and the shear ones unless told) stress controlled
+            free = eye[:, [0, 1, 2] + cols]
+            rws = eye[[0, 1, 2] + rows]
+            tgt = -s[[0, 1, 2] + rows]
+        rec.add(drv.step(StepControl(np.zeros(6), free, rws, tgt, key="isotropic")))
+    return rec.results()
+
+
+def drained_triaxial(material: Material, state, eps_a_max: float, d_eps: float,
+                     axis: str = "x1", confining: float | None = None,
+                     options: DriverOptions | None = None, strain=None) -> PointResults:
+    """Drained triaxial compression: constant lateral stress, axial strain control.
+
+    Each step prescribes an axial compression increment ``d_eps`` along
+    ``axis``; the two lateral normal stresses are held at ``confining`` (and
+    the shear stresses at zero, see :class:`DriverOptions`) by Newton on the
+    lateral (and shear) strain increments.
+
+    Args:
+        material: Any :class:`Material`.
+        state: Committed starting state (usually from :func:`isotropic_compression`).
+        eps_a_max: Final axial strain from the start of axial loading, > 0.
+        d_eps: Axial strain increment per step, > 0; eps_a_max must be a whole
+            number of increments.
+        axis: Loading axis, ``"x1"``, ``"x2"`` or ``"x3"``.
+        confining: Lateral stress (Pa, compression positive) > 0; default the
+            mean lateral stress of ``state``.
+        options: :class:`DriverOptions`.
+        strain: Total strain of ``state`` (material convention).
+    """
+    a = _check_axis(axis)
+    eps_a_max = _check_positive("eps_a_max", eps_a_max)
+    d_eps = _check_positive("d_eps", d_eps)
+    n = _n_increments(eps_a_max, d_eps)
+    opt = options or DriverOptions()
+    drv = PointDriver(material, state, opt, strain)
+    r1, r2 = _lateral(a)
+    if confining is None:
+        confining = -0.5 * (drv.stress[r1] + drv.stress[r2])
+    confining = _check_positive("confining", confining, " Pa")
+    cols, rows = _shear_control(opt)
+    eye = np.eye(6)
+    fixed = np.zeros(6)
+    fixed[a] = -d_eps
+    if opt.axisymmetric:  # one lateral unknown, the mean lateral stress controlled
+        ctrl = StepControl(fixed, (eye[r1] + eye[r2]).reshape(6, 1),
+                           0.5 * (eye[r1] + eye[r2]).reshape(1, 6), [-confining], key="drained")
+    else:
+        target = np.array([-confining, -confining] + [0.0] * len(cols))
+        ctrl = StepControl(fixed, eye[:, [r1, r2] + cols], eye[[r1, r2] + rows, :], target,
+                           key="drained")
+    rec = _Recorder(drv, "drained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
+                                           "confining": confining, **material.describe()})
+    for _ in range(n):
+        rec.add(drv.step(ctrl))
+    return rec.results()
+
+
+def undrained_triaxial(material: Material, state, eps_a_max: float, d_eps: float,
+                       axis: str = "x1", options: DriverOptions | None = None,
+                       strain=None) -> PointResults:
+    """Undrained (constant volume) triaxial compression, axial strain control.
+
+    The volume is held constant (the lateral increments sum to ``d_eps``), the
+    two lateral (effective) stresses stay equal to each other (the cell
+    pressure and the pore pressure are both isotropic), the shear stresses
+    zero. The unknown is the difference of the lateral increments; for an
+    isotropic law it stays zero and each lateral increment is ``d_eps / 2``.
+
+    Args: as :func:`drained_triaxial` (no confining pressure).
+    """
+    a = _check_axis(axis)
+    eps_a_max = _check_positive("eps_a_max", eps_a_max)
+    d_eps = _check_positive("d_eps", d_eps)
+    n = _n_increments(eps_a_max, d_eps)
+    opt = options or DriverOptions()
+    drv = PointDriver(material, state, opt, strain)
+    r1, r2 = _lateral(a)
+    fixed = np.zeros(6)
+    fixed[a] = -d_eps
+    fixed[r1] = fixed[r2] = 0.5 * d_eps
+    diff = np.zeros(6)
+    diff[r1], diff[r2] = 1.0, -1.0
+    cols, rows = _shear_control(opt)
+    eye = np.eye(6)
+    lead = [] if opt.axisymmetric else [diff]  # axisymmetric: lateral increments equal
+    free = np.column_stack(lead + [eye[:, c] for c in cols]) if lead or cols else np.zeros((6, 0))
+    rws = np.vstack(lead + [eye[c] for c in rows]) if lead or rows else np.zeros((0, 6))
+    ctrl = StepControl(fixed, free, rws, np.zeros(len(lead) + len(cols)), key="undrained")
+    rec = _Recorder(drv, "undrained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
+                                             **material.describe()})
+    for _ in range(n):
+        rec.add(drv.step(ctrl))
+    return rec.results()
+
+
+def oedometric_compression(material: Material, state, eps_a_max: float, d_eps: float,
+                           axis: str = "x1", options: DriverOptions | None = None,
+                           strain=None) -> PointResults:
+    """Oedometric compression: axial strain control, lateral strains zero.
+
+    Shear stresses are held at zero (shear strains free) unless
+    ``options.shear == "strain"``.
+
+    Args: as :func:`drained_triaxial` (no confining pressure).
+    """
+    a = _check_axis(axis)
+    eps_a_max = _check_positive("eps_a_max", eps_a_max)
+    d_eps = _check_positive("d_eps", d_eps)
+    n = _n_increments(eps_a_max, d_eps)
+    opt = options or DriverOptions()
+    drv = PointDriver(material, state, opt, strain)
+    inc = [0.0] * 6
+    inc[a] = -d_eps
+    cols, _ = _shear_control(opt)
+    for c in cols:
+        inc[c] = None
+    ctrl = component_control(inc, np.zeros(6), key="oedometric")
+    rec = _Recorder(drv, "oedometric", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
+                                              **material.describe()})
+    for _ in range(n):
+        rec.add(drv.step(ctrl))
+    return rec.results()
+
+
+@dataclass
+class PathSegment:
+    """A segment of a general mixed path, soil convention (compression positive).
+
+    Per component (order xx, yy, zz, yz, xz, xy; tensor shear components):
+    ``control[i] == "e"``: ``values[i]`` is the strain increment per step;
+    ``control[i] == "s"``: ``values[i]`` is the stress reached at the end of the
+    segment (approached linearly over its steps).
+
+    Attributes:
+        control: Six characters ``"e"`` / ``"s"`` (a string such as ``"esseee"``).
+        values: Six numbers.
+        n_steps: Number of steps of the segment.
+    """
+
+    control: str
+    values: Sequence[float]
+    n_steps: int = 1
+
+    def __post_init__(self):
+        if len(self.control) != 6 or any(c not in "es" for c in self.control):
+            raise DriverError(
+                f"control = {self.control!r} is not allowed: six characters 'e' (strain "
+                f"increment) or 's' (stress target), in the order {', '.join(COMPONENTS)}")
+        if len(self.values) != 6 or not all(math.isfinite(float(v)) for v in self.values):
+            raise DriverError(f"values = {list(self.values)!r}: need six finite numbers")
+        _check_count("n_steps", self.n_steps)
+
+
+def mixed_path(material: Material, state, segments: Sequence[PathSegment], axis: str = "x1",
+               options: DriverOptions | None = None, strain=None) -> PointResults:
+    """A general mixed stress/strain path, one :class:`PathSegment` after another.
+
+    Args:
+        material: Any :class:`Material`.
+        state: Committed starting state (None: the unloaded state).
+        segments: The path.
+        axis: Axis used for eps_a / q in the record.
+        options: :class:`DriverOptions` (``shear`` is ignored: the segment says).
+        strain: Total strain of ``state`` (material convention).
+    """
+    _check_axis(axis)
+    if not segments:
+        raise DriverError("segments is empty: give at least one PathSegment")
+    opt = options or DriverOptions()
+    drv = PointDriver(material, state, opt, strain)
+    rec = _Recorder(drv, "mixed", axis, {"segments": [(s.control, list(s.values), s.n_steps)
+                                                      for s in segments],
+                                         **material.describe()})
+    soil_to_mandel = 1.0 / _TO_SOIL
+    for k, seg in enumerate(segments):
+        vals = np.array([float(v) for v in seg.values]) * soil_to_mandel
+        start = drv.stress.copy()
+        for i in range(1, seg.n_steps + 1):
+            inc = [vals[c] if seg.control[c] == "e" else None for c in range(6)]
+            tgt = start + (i / seg.n_steps) * (vals - start)
+            rec.add(drv.step(component_control(inc, tgt, key=f"mixed{k}")))
+    return rec.results()
+
+
+def isotropic_then_drained(material: Material, p0: float, eps_a_max: float, d_eps: float,
+                           axis: str = "x1", n_iso: int = 20,
+                           options: DriverOptions | None = None) -> PointResults:
+    """Isotropic compression to ``p0``, then drained triaxial to ``eps_a_max``.
+
+    The function the FE comparison calls: same increments ``d_eps`` (strain =
+    sum of increments), same event loop, record entry ``i`` = the committed
+    state after axial increment ``i`` (entry 0 = end of the isotropic stage).
+
+    Args:
+        material: Any :class:`Material` (3D-H in event mode for the event loop).
+        p0: Confining pressure (Pa), > 0.
+        eps_a_max: Final axial strain, > 0.
+        d_eps: Axial strain increment, > 0.
+        axis: Loading axis.
+        n_iso: Stress increments of the isotropic stage.
+        options: :class:`DriverOptions`.
+
+    Returns:
+        The drained :class:`PointResults`; ``.preload`` holds the isotropic stage
+        and ``.initial_state`` the state at p0.
+    """
+    _check_axis(axis)
+    p0 = _check_positive("p0", p0, " Pa")
+    _check_positive("eps_a_max", eps_a_max)
+    _check_positive("d_eps", d_eps)
+    iso = isotropic_compression(material, p0, n_iso, options=options, axis=axis)
+    res = drained_triaxial(material, iso.state, eps_a_max, d_eps, axis, confining=p0,
+                           options=options, strain=iso.end_strain)
+    res.preload = iso
+    res.meta["p0"] = p0
+    res.meta["n_iso"] = n_iso
+    return res
+
+
+# --------------------------------------------------------------------------------------
+# Plots
+# --------------------------------------------------------------------------------------
+
+
+def plot_results(results: Sequence[PointResults], path, labels: Sequence[str] | None = None,
+                 title: str | None = None) -> Path:
+    """Save q, eps_v, q/p, e against eps_a, q-p and e-log p of several runs (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    labels = labels or [f"{r.test} {r.axis}" for r in results]
+    fig, ax = plt.subplots(2, 3, figsize=(13, 7.5))
+    for r, lab in zip(results, labels, strict=True):
+        ea = 100.0 * r.eps_a
+        ax[0, 0].plot(ea, r.q / 1e3, label=lab)
+        ax[0, 1].plot(ea, 100.0 * r.eps_v, label=lab)
+        ax[0, 2].plot(ea, r.q_over_p, label=lab)
+        ax[1, 0].plot(r.p / 1e3, r.q / 1e3, label=lab)
+        if r.e is not None:
+            ax[1, 1].plot(ea, r.e, label=lab)
+            ax[1, 2].semilogx(r.p / 1e3, r.e, label=lab)
+    ax[0, 0].set(xlabel="axial strain (%)", ylabel="q (kPa)")
+    ax[0, 1].set(xlabel="axial strain (%)", ylabel="volumetric strain (%) [contraction +]")
+    ax[0, 2].set(xlabel="axial strain (%)", ylabel="q/p")
+    ax[1, 0].set(xlabel="p (kPa)", ylabel="q (kPa)")
+    ax[1, 1].set(xlabel="axial strain (%)", ylabel="void ratio e")
+    ax[1, 2].set(xlabel="p (kPa)", ylabel="void ratio e")
+    for a in ax.flat:
+        a.grid(True, alpha=0.3)
+    ax[0, 0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+
+TESTS = ("isotropic", "drained", "undrained", "oedometric", "mixed")
+
+
+def _h3d_modules():
+    """The 3D-H parameter and material modules, or None if not available."""
+    try:
+        from h3d_fenicsx import h3d, parameters
+    except ImportError:
+        return None
+    return parameters, h3d
+
+
+def make_h3d_material(params=None, event_mode: bool = True, **kwargs):
+    """The 3D-H material (event mode on by default, for the drivers' event loop).
+
+    Args:
+        params: An ``H3DParameters`` (default: the shipped default set).
+        event_mode: Freeze the buckled set within a step and report events.
+        **kwargs: Passed to ``H3DMaterial``.
+    """
+    mods = _h3d_modules()
+    if mods is None:
+        raise DriverError("the 3D-H material (h3d_fenicsx.h3d) is not available")
+    parameters, h3d = mods
+    if params is None:
+        params = parameters.default_parameters()
+    mat = h3d.H3DMaterial(params, **kwargs)
+    if hasattr(mat, "event_mode"):
+        mat.event_mode = bool(event_mode)
+    return mat
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m h3d_fenicsx.drivers``."""
+    p = argparse.ArgumentParser(
+        prog="h3d-point",
+        description="Material-point tests (compression positive, stresses in Pa). Every "
+                    "test except 'mixed' starts with an isotropic compression to --p0.")
+    p.add_argument("test", choices=TESTS, help="the test to run")
+    p.add_argument("--material", choices=("h3d", "elastic"), default="h3d",
+                   help="constitutive law (default: h3d with the calibrated defaults)")
+    p.add_argument("--young", type=float, default=100e6, help="elastic: E in Pa")
+    p.add_argument("--poisson", type=float, default=0.25, help="elastic: Poisson ratio")
+    p.add_argument("--p0", type=float, default=200e3,
+                   help="confining / isotropic pressure in Pa (default 200e3)")
+    p.add_argument("--n-iso", type=int, default=20, help="stress increments to reach p0")
+    p.add_argument("--axis", default="x1", help="loading axis: x1, x2 or x3")
+    p.add_argument("--eps-max", type=float, default=0.25, help="final axial strain")
+    p.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
+    p.add_argument("--set", action="append", default=[], metavar="COMP=e:VAL|s:VAL",
+                   help="mixed: per component (xx yy zz yz xz xy) a strain increment per "
+                        "step (e) or a stress target (s); unset components: e:0")
+    p.add_argument("--steps", type=int, default=100, help="mixed: number of steps")
+    p.add_argument("--no-preload", action="store_true",
+                   help="mixed: start from the unloaded state instead of p0")
+    p.add_argument("--tol", type=float, default=1e-8, help="relative stress tolerance")
+    p.add_argument("--max-iter", type=int, default=25, help="Newton iterations per attempt")
+    p.add_argument("--shear", choices=("stress", "strain"), default="stress",
+                   help="hold shear stresses (default) or shear strains at zero")
+    p.add_argument("--substeps", type=int, default=None, help="material sub-steps per step")
+    p.add_argument("--progress", type=int, default=None, metavar="N",
+                   help="print a progress line every N steps")
+    p.add_argument("--out", default=None,
+                   help="output prefix: writes PREFIX.csv and PREFIX.png (default h3d-<test>)")
+    p.add_argument("--no-png", action="store_true", help="do not write the PNG")
+    mods = _h3d_modules()
+    if mods is not None and hasattr(mods[0], "add_arguments"):
+        mods[0].add_arguments(p)
+    return p
+
+
+def _parse_sets(items: list[str]) -> PathSegment:
+    control, values = ["e"] * 6, [0.0] * 6
+    for item in items:
+        try:
+            comp, spec = item.split("=", 1)
+            kind, val = spec.split(":", 1)
+            i = COMPONENTS.index(comp.strip())
+            if kind not in ("e", "s"):
+                raise ValueError
+            control[i], values[i] = kind, float(val)
+        except ValueError:
+            raise DriverError(
+                f"--set {item!r} is not understood: use COMP=e:VALUE or COMP=s:VALUE with "
+                f"COMP one of {', '.join(COMPONENTS)}") from None
+    return control, values
+
+
+def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> PointResults:
+    """Run the test described by parsed ``args``; write CSV/PNG; return the results."""
+    if args.material == "elastic":
+        from h3d_fenicsx.elastic import LinearElastic
+
+        material = LinearElastic(args.young, args.poisson)
+    else:
+        mods = _h3d_modules()
+        if mods is None:
+            raise DriverError("--material h3d: the 3D-H material is not available")
+        params = mods[0].from_args(args) if hasattr(mods[0], "from_args") else None
+        material = make_h3d_material(params)
+    opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
+                        progress_every=args.progress, n_substeps=args.substeps)
+    _check_axis(args.axis)
+    if args.test == "mixed":
+        control, values = _parse_sets(args.set)
+        seg = PathSegment("".join(control), values, _check_count("--steps", args.steps))
+        state, strain = None, None
+        if not args.no_preload:
+            iso = isotropic_compression(material, args.p0, args.n_iso, options=opt,
+                                        axis=args.axis)
+            state, strain = iso.state, iso.end_strain
+        res = mixed_path(material, state, [seg], args.axis, opt, strain)
+    else:
+        iso = isotropic_compression(material, args.p0, args.n_iso, options=opt, axis=args.axis)
+        strain = iso.end_strain
+        if args.test == "isotropic":
+            res = iso
+        elif args.test == "drained":
+            res = drained_triaxial(material, iso.state, args.eps_max, args.d_eps, args.axis,
+                                   args.p0, opt, strain)
+        elif args.test == "undrained":
+            res = undrained_triaxial(material, iso.state, args.eps_max, args.d_eps, args.axis,
+                                     opt, strain)
+        else:
+            res = oedometric_compression(material, iso.state, args.eps_max, args.d_eps,
+                                         args.axis, opt, strain)
+        if res is not iso:
+            res.preload = iso
+    prefix = Path(args.out if args.out else f"h3d-{args.test}")
+    csv_path = res.to_csv(prefix.with_name(prefix.name + ".csv"))
+    log(f"wrote {csv_path}")
+    if not args.no_png:
+        png = res.plot(prefix.with_name(prefix.name + ".png"),
+                       title=f"{args.test} ({args.material}, axis {args.axis})")
+        log(f"wrote {png}")
+    return res
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``h3d-point`` / ``python -m h3d_fenicsx.drivers``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        run_cli(args)
+    except (DriverError, ValueError) as exc:
+        print(f"h3d-point: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

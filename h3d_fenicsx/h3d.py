@@ -1,0 +1,257 @@
+"""The 3D-H law (Xiong, Nicot & Yin 2017) through the batched material interface.
+
+:class:`H3DMaterial` wraps the Numba kernel (:mod:`h3d_fenicsx.kernel`, where the
+algorithm, the state layout, the sign convention and the tangent are documented).
+Importing this module needs only numpy and numba.
+
+Buckling events (H3D-NOTES §4, issue 3). A contact *opens* when its overlap
+``2 r_g - d`` falls below ``-event_tol * 2 r_g`` (``event_tol = 1e-12``: the band
+sits just below zero, far above round-off of the overlaps, so an exactly touching
+contact such as those of the stress-free initial state never triggers it; physically
+it is the criterion N <= 0 of the notes to 1e-12 kn 2 r_g). With ``event_mode=True``
+(default) ``update`` keeps the buckled set of ``state0`` frozen: a contact that would
+open keeps following the contact law as if it stayed closed, so the stress stays a
+smooth function of the increment, and the meso-structure (or hexagon) is only
+flagged in ``state1`` (flags of ``state0`` that were not committed are kept).
+:meth:`H3DMaterial.commit_events` then buckles every flagged one at once; it depends
+only on the flags, so copies that are exact symmetric images of each other under a
+symmetry of the loading buckle in the same commit as long as their opening criteria
+do not straddle the band edge, which needs the overlap to land within round-off
+(~1e-16 of 2 r_g) of the band edge in that step. With ``event_mode=False`` a
+meso-structure buckles inside ``update`` at the sub-step where it opens.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from h3d_fenicsx import kernel as _k
+from h3d_fenicsx.material import Material, check_update_arrays
+from h3d_fenicsx.orientations import OrientationSet, axisymmetric_projection, orientation_set
+from h3d_fenicsx.parameters import H3DParameters
+
+
+class H3DMaterial(Material):
+    """The 3D-H micromechanical law, batched over quadrature points.
+
+    Args:
+        params: Validated parameters.
+        orientations: Orientation set (default: ``orientation_set(params.orientations)``).
+        event_mode: Flag buckling events instead of applying them (see the module doc).
+        n_substeps: Equal sub-steps per step (attribute, fixed by the caller for a step).
+        event_tol: Relative band of the opening criterion.
+
+    Raises:
+        ValueError: a symmetry-reduced orientation set with the literal localisation
+            (the reduction is exact only for the normal projection).
+    """
+
+    quantity_names = (
+        "void_ratio",
+        "volumetric_strain",
+        "buckled_fraction",
+        "sliding_fraction",
+        "flagged_fraction",
+        "mean_alpha_a",
+        "mean_alpha_b",
+    )
+
+    def __init__(
+        self,
+        params: H3DParameters,
+        orientations: OrientationSet | None = None,
+        event_mode: bool = True,
+        n_substeps: int = 1,
+        event_tol: float = 1e-12,
+    ):
+        if not isinstance(params, H3DParameters):
+            raise TypeError("params must be an H3DParameters")
+        oset = orientations if orientations is not None else orientation_set(params.orientations)
+        if oset.reduced and params.localisation == "literal":
+            raise ValueError(
+                f"orientation set {oset.name!r} is symmetry-reduced, which is exact only with "
+                "localisation 'normal'; use the set without '+sym' for 'literal'"
+            )
+        if not (math.isfinite(event_tol) and 0.0 <= event_tol < 1e-3):
+            raise ValueError(f"event_tol = {event_tol!r} is not allowed: it must be in [0, 1e-3)")
+        self.params = params
+        self.orientations = oset
+        self.event_mode = bool(event_mode)
+        self.n_substeps = n_substeps
+        self.event_tol = float(event_tol)
+        self.state_size = _k.NX + _k.NF * oset.size
+        self._rot = oset.mandel_rotations()
+        self._w = np.ascontiguousarray(oset.weights)
+        self._dummy_tangent = np.zeros((1, 6, 6))
+        self._two_r = 2.0 * params.r_g
+        self._v0 = params.meso_volume0
+        self._axi = axisymmetric_projection() if oset.axisymmetric else None
+        # The general kernel handles both localisations; the normal projection has a
+        # faster one (same algorithm). Tests switch this to cross-check the two.
+        self._general_kernel = False
+
+    # -- state ----------------------------------------------------------------------------
+    def initial_state(self, n: int) -> np.ndarray:
+        """Stress-free meso-structures: d = 2 r_g, alpha = alpha0, T = 0 (H3D-NOTES §4)."""
+        a0 = math.radians(self.params.alpha0)
+        s, c = math.sin(a0), math.cos(a0)
+        tr = self._two_r
+        meso = np.zeros(_k.NF)
+        meso[[_k.L1, _k.L2, _k.L3]] = tr * (1.0 + 2.0 * c), 2.0 * tr * s, 2.0 * tr * s
+        meso[[_k.D1, _k.SA, _k.CA]] = tr, s, c
+        meso[[_k.D3, _k.SB, _k.CB]] = tr, s, c
+        state = np.zeros((n, self.state_size))
+        state[:, _k.NX:] = np.tile(meso, self.orientations.size)
+        return state
+
+    def _meso(self, state: np.ndarray) -> np.ndarray:
+        return state[:, _k.NX:].reshape(state.shape[0], self.orientations.size, _k.NF)
+
+    # -- interface ------------------------------------------------------------------------
+    def update(self, deps, state0, stress, tangent, state1) -> None:
+        check_update_arrays(self, deps, state0, stress, tangent, state1)
+        nsub = self.n_substeps
+        if not (isinstance(nsub, int | np.integer) and nsub >= 1):
+            raise ValueError(f"n_substeps = {nsub!r} is not allowed: it must be an integer >= 1")
+        if state1 is state0 or np.shares_memory(state0, state1):
+            raise ValueError("state1 must not share memory with state0 (state0 is never written)")
+        with_tangent = tangent is not None
+        if self._axi is not None:
+            self._check_axisymmetric(deps)
+        p = self.params
+        t = tangent if with_tangent else self._dummy_tangent
+        common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, self._v0, int(nsub),
+                  with_tangent, self.event_mode)
+        if p.localisation == "normal" and not self._general_kernel:
+            _k.update_kernel_normal(deps, state0, stress, t, state1, *common,
+                                    p.buckling == "hexagon", self.event_tol)
+        else:
+            _k.update_kernel(deps, state0, stress, t, state1, *common,
+                             p.localisation == "literal", p.buckling == "hexagon", self.event_tol)
+        if self._axi is not None:
+            # one-theta set: average the global stress over theta (rotations about x1)
+            stress[:] = stress @ self._axi.T
+            if with_tangent:
+                tangent[:] = np.einsum("ij,njk->nik", self._axi, tangent)
+
+    def _check_axisymmetric(self, deps: np.ndarray) -> None:
+        scale = np.abs(deps).max(axis=1)
+        bad = (np.abs(deps[:, 1] - deps[:, 2]) > 1e-12 * scale) | (
+            np.abs(deps[:, 3:]).max(axis=1) > 1e-12 * scale)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"orientation set {self.orientations.name!r} is valid only for increments "
+                f"axisymmetric about x1 (deps = diag(a, b, b)); point {i} has deps = {deps[i]}"
+            )
+
+    def stress_of(self, state: np.ndarray) -> np.ndarray:
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        if state.ndim != 2 or state.shape[1] != self.state_size:
+            raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
+        out = np.empty((state.shape[0], 6))
+        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, self._v0, out)
+        return out if self._axi is None else out @ self._axi.T
+
+    def meso_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Per meso-structure quantities ``name -> [n, K]`` (forces zero once buckled).
+
+        Keys: l1, l2, l3, d1..d4, alpha_a, alpha_b (deg), n1..n4, t1, t3 (N, compression
+        positive), buckled_a/b, flagged_a/b, sliding_a/b (bool).
+        """
+        m = self._meso(state)
+        st = m[..., _k.ST].astype(np.int64)
+        kn, tr = self.params.kn, self._two_r
+        out = {name: m[..., i].copy() for name, i in (("l1", _k.L1), ("l2", _k.L2), ("l3", _k.L3),
+                                                       ("d1", _k.D1), ("d3", _k.D3))}
+        out["d2"] = m[..., _k.L1] - 2.0 * m[..., _k.D1] * m[..., _k.CA]
+        out["d4"] = m[..., _k.L1] - 2.0 * m[..., _k.D3] * m[..., _k.CB]
+        out["alpha_a"] = np.degrees(np.arctan2(m[..., _k.SA], m[..., _k.CA]))
+        out["alpha_b"] = np.degrees(np.arctan2(m[..., _k.SB], m[..., _k.CB]))
+        for bit, h in ((_k.BUCKLED_A, "a"), (_k.BUCKLED_B, "b")):
+            out[f"buckled_{h}"] = (st & bit) != 0
+        out["flagged_a"] = (st & _k.FLAG_A) != 0
+        out["flagged_b"] = (st & _k.FLAG_B) != 0
+        alive_a, alive_b = ~out["buckled_a"], ~out["buckled_b"]
+        # sliding bits describe the last sub-step of alive hexagons only
+        out["sliding_a"] = ((st & _k.SLIDE_A) != 0) & alive_a
+        out["sliding_b"] = ((st & _k.SLIDE_B) != 0) & alive_b
+        for name, d, alive in (("n1", "d1", alive_a), ("n2", "d2", alive_a), ("n3", "d3", alive_b),
+                               ("n4", "d4", alive_b)):
+            out[name] = np.where(alive, kn * (tr - out[d]), 0.0)
+        out["t1"] = np.where(alive_a, m[..., _k.T1], 0.0)
+        out["t3"] = np.where(alive_b, m[..., _k.T3], 0.0)
+        return out
+
+    def quantities(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-point outputs.
+
+        ``void_ratio`` e = (1 + e0) J - 1, J = exp(-eps_v) (H3D-NOTES §3);
+        ``volumetric_strain`` the trace of the total strain, tension positive (= -eps_v);
+        ``buckled_fraction`` weighted fraction of buckled hexagons (= of meso-structures
+        with ``meso`` buckling); ``sliding_fraction`` weighted fraction of meso-structures
+        with a sliding hexagon in the last sub-step; ``flagged_fraction`` weighted fraction
+        with a pending event; ``mean_alpha_a``/``_b`` weighted mean opening angle (deg) of
+        the non-buckled hexagons A/B (symmetrised between A and B for sets reduced with
+        A/B-swapping copies, so that they equal the full set's averages).
+        """
+        w = self._w
+        eps_v = state[:, 0]
+        ms = self.meso_state(state)
+        ba, bb = ms["buckled_a"], ms["buckled_b"]
+        out = {
+            "void_ratio": (1.0 + self.params.e0) * np.exp(-eps_v) - 1.0,
+            "volumetric_strain": -eps_v,
+            "buckled_fraction": (ba.astype(float) + bb) @ w / 2.0,
+            "sliding_fraction": (ms["sliding_a"] | ms["sliding_b"]) @ w.astype(float),
+            "flagged_fraction": (ms["flagged_a"] | ms["flagged_b"]) @ w.astype(float),
+        }
+        wa, wb = (~ba) * w, (~bb) * w
+        sa, sb = (wa * ms["alpha_a"]).sum(1), (wb * ms["alpha_b"]).sum(1)
+        na, nb = wa.sum(1), wb.sum(1)
+        if self.orientations.swaps_ab:
+            sa = sb = sa + sb
+            na = nb = na + nb
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out["mean_alpha_a"] = np.where(na > 0, sa / np.where(na > 0, na, 1.0), np.nan)
+            out["mean_alpha_b"] = np.where(nb > 0, sb / np.where(nb > 0, nb, 1.0), np.nan)
+        return out
+
+    def pending_events(self, state: np.ndarray) -> np.ndarray:
+        """Number of flagged meso-structures (not yet committed) per point."""
+        st = self._meso(state)[..., _k.ST].astype(np.int64)
+        return np.count_nonzero(st & (_k.FLAG_A | _k.FLAG_B), axis=1).astype(np.int64)
+
+    def commit_events(self, state: np.ndarray) -> int:
+        """Buckle every flagged hexagon of ``state`` in place, clear the flags.
+
+        Deterministic: depends only on the flags written by ``update``. Idempotent:
+        a second call finds no flags. Returns the number of meso-structures committed.
+        """
+        m = self._meso(state)
+        if not np.shares_memory(m, state):
+            raise ValueError("state must be a C-contiguous float64 array (committed in place)")
+        st = m[..., _k.ST].astype(np.int64)
+        flags = st & (_k.FLAG_A | _k.FLAG_B)
+        count = int(np.count_nonzero(flags))
+        if count:
+            st = (st | (flags >> 2)) & ~(_k.FLAG_A | _k.FLAG_B)
+            # a buckled hexagon no longer slides
+            st &= ~np.where(st & _k.BUCKLED_A, _k.SLIDE_A, 0) & ~np.where(
+                st & _k.BUCKLED_B, _k.SLIDE_B, 0)
+            m[..., _k.ST] = st.astype(np.float64)
+        return count
+
+    def describe(self) -> dict:
+        d = {"material": "h3d", **self.params.to_dict(), "alpha0": self.params.alpha0}
+        d.update(
+            orientation_set=self.orientations.name,
+            n_orientations=self.orientations.size,
+            symmetry_group_size=self.orientations.group_size,
+            event_mode=self.event_mode,
+            n_substeps=self.n_substeps,
+            event_tol=self.event_tol,
+        )
+        return d

@@ -1,0 +1,727 @@
+"""Numba kernel of the 3D-H law: batched update of quadrature points x meso-structures.
+
+Imports only numpy, numba and math (no DOLFINx), so it runs on any Python with numba.
+Equation numbers are those of Xiong, Nicot & Yin (2017); corrections and conventions
+follow H3D-NOTES (§2: G2 = T1, the 3x3 system (11) solved each increment with the
+contact law applied directly; §4: signs, localisation, volume, buckling).
+
+Signs. The FE side is tension positive; the meso level is compression positive
+(positive normal forces push grains apart, contracting strain shortens branches). The
+conversion happens in ONE function, :func:`to_meso_sign`, applied to the strain
+increment at the kernel entry and to the averaged stress at the exit. Everything in
+between (``ec`` = compression-positive strain increment, ``eps_v`` = compression-positive
+volumetric strain, meso-stresses, forces) is compression positive. The tangent is the
+derivative of the compression-positive stress with respect to the compression-positive
+increment, which equals the FE tangent because the two sign changes cancel.
+
+State layout per point (float64, contiguous):
+    ``[0]`` eps_v, the sum of the compression-positive volumetric increments,
+    ``[1:7]`` total strain (Mandel, tension positive, the sum of the increments),
+    then ``NF = 12`` doubles per meso-structure k at ``NX + NF k``:
+    ``l1 l2 l3`` (branch vector along n, t, w), ``d1 sA cA T1`` (hexagon A: distance
+    of contact 1, sin/cos of its opening angle alpha1, tangential force of contact 1),
+    ``d3 sB cB T3`` (hexagon B alike), ``status`` (bit flags, stored as a double).
+    Derived, never stored (so they hold by construction): ``d2 = l1 - 2 d1 cA``,
+    ``d4 = l1 - 2 d3 cB`` and ``sA = l2 / (2 d1)``, ``sB = l3 / (2 d3)`` (compatibility,
+    eq. 8); ``N_i = kn (2 r_g - d_i)`` (contact law eq. A2).
+
+Status bits: 1/2 hexagon A/B buckled, 4/8 A/B flagged (would buckle, event mode),
+16/32 A/B sliding (contact 1/3 plastic in the last sub-step of the step). With
+``meso`` buckling both hexagons always get the same buckled and flagged bits.
+
+Integration of one sub-step of a hexagon (A shown; B is the same with l3, d3, T3):
+    1. elastic trial: solve the 3x3 system (11) with A_1 = 0, B_1 = kt d1 (eq. A4);
+       it reduces to a 2x2 system after adding rows 1 and 3 (d d2 eliminated);
+    2. Coulomb check on the trial forces, |T1 + kt d1 dalpha| <= tan(phi_g) (N1 - kn dd1);
+    3. if violated: xi = sign of the trial tangential force, re-solve (11) with
+       A_1 = kn xi tan(phi_g), B_1 = 0 and put T1 back on the cone, T1 = xi tan(phi_g) N1
+       (the role of C_1 in eq. A4);
+    4. d1 += dd1; then sA, cA and d2 from the new branch vector (compatibility exact);
+       the balance row (9c) with G2 = T1, ``N2 = N1 cos a + T1 (1 + sin a)``, holds to
+       first order in the increment (explicit update).
+
+Tangent (``with_tangent``): forward-mode differentiation. Every state variable carries
+its 6 derivatives with respect to the step's compression-positive Mandel increment,
+propagated through each sub-step along the branch taken (elastic or plastic, xi
+fixed), including the dependence of dl_i on the current l_i, then through the
+meso-stress (17), the average (16) and the volume V_m = V_d12(alpha0) J,
+J = exp(-eps_v): d(1/V_m)/d ec_q = 1/V_m for q < 3. It is the exact derivative of the
+returned stress within a regime (fixed sliding and buckling pattern). The fast kernel of
+the normal projection, :func:`update_kernel_normal`, carries the same derivatives as
+scalars with respect to the local normal strains (see there); the general
+:func:`update_kernel` carries six per variable. Both give the same numbers.
+
+Compilation: ``cache=True`` writes the compiled kernels next to this file; under MPI,
+where several ranks may compile at once, set ``NUMBA_CACHE_DIR`` (e.g. per rank or
+prewarmed) to avoid races. ``fastmath`` is off for reproducibility.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Per-point extra doubles before the meso-structures: eps_v, total strain (6).
+NX = 7
+#: Doubles of state per meso-structure.
+NF = 12
+#: Field offsets within a meso-structure.
+L1, L2, L3, D1, SA, CA, T1, D3, SB, CB, T3, ST = range(12)
+#: Status bits.
+BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B, SLIDE_A, SLIDE_B = 1, 2, 4, 8, 16, 32
+
+_SQRT1_2 = 1.0 / math.sqrt(2.0)
+_JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+#: Small helpers are inlined at the Numba IR level (scalars stay in registers).
+_JIT_INLINE = dict(_JIT, inline="always")
+
+
+@numba.njit(**_JIT)
+def to_meso_sign(x):
+    """The one sign conversion: FE side (tension +) <-> meso level (compression +)."""
+    return -x
+
+
+@numba.njit(**_JIT)
+def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
+    """One explicit sub-step of a hexagon, values only; returns (d1, s, c, T1, sliding, bad)."""
+    n1 = kn * (two_r - d1)
+    f2 = n1 * s - t1 * c  # eq. (9b)
+    # elastic trial: (11) with A = 0, B = kt d1; rows 1 + 3 eliminate dd2
+    fp = (f2 - kt * d1 * (1.0 + s)) / kn
+    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp  # |D| of App. B
+    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
+    dal = (3.0 * c * dl2 - 2.0 * s * dl1) / det
+    tt = t1 + kt * d1 * dal
+    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
+    if slide:
+        xi = 1.0 if tt >= 0.0 else -1.0
+        ap = xi * mu * (1.0 + s)  # A (1 + sin a) / kn
+        fp = f2 / kn
+        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
+        d1n = d1 + (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
+        t1n = xi * mu * kn * (two_r - d1n)  # back on the cone
+    else:
+        d1n = d1 + dd1
+        t1n = tt
+    sn = (l2 + dl2) / (2.0 * d1n)
+    q = 1.0 - sn * sn
+    bad = q <= 0.0  # geometric limit alpha >= 90 deg: treated as an opening
+    if bad:
+        q = 1e-300
+    return d1n, sn, math.sqrt(q), t1n, slide, bad
+
+
+@numba.njit(**_JIT)
+def _hex_step_d(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, w, rl2, rdl2, rd1, rs, rc, rt1):
+    """As :func:`_hex_step`, and propagates the derivative rows of ``w`` in place.
+
+    Reads rows 0 (l1), ``rl2``, 11 (dl1), ``rdl2``; overwrites ``rd1, rs, rc, rt1``.
+    """
+    n1 = kn * (two_r - d1)
+    f2 = n1 * s - t1 * c
+    fp = (f2 - kt * d1 * (1.0 + s)) / kn
+    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp
+    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
+    dal = (3.0 * c * dl2 - 2.0 * s * dl1) / det
+    tt = t1 + kt * d1 * dal
+    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
+    xi = 1.0 if tt >= 0.0 else -1.0
+    ap = 0.0
+    if slide:
+        ap = xi * mu * (1.0 + s)
+        fp = f2 / kn
+        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
+        dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
+    d1n = d1 + dd1
+    t1n = xi * mu * kn * (two_r - d1n) if slide else tt
+    l2n = l2 + dl2
+    sn = l2n / (2.0 * d1n)
+    q = 1.0 - sn * sn
+    bad = q <= 0.0
+    if bad:
+        q = 1e-300
+    cn = math.sqrt(q)
+    xnum = 2.0 * d1 * s - fp
+    for k in range(6):
+        dd1_ = w[rd1, k]
+        ds_ = w[rs, k]
+        dc_ = w[rc, k]
+        dt1_ = w[rt1, k]
+        ddl1 = w[11, k]
+        ddl2 = w[rdl2, k]
+        df2 = -kn * dd1_ * s + n1 * ds_ - dt1_ * c - t1 * dc_
+        if slide:
+            dfp = df2 / kn
+            dap = xi * mu * ds_
+            ddet = (2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
+                    + 2.0 * ((dd1_ * c + d1 * dc_) * ap + d1 * c * dap))
+        else:
+            dfp = (df2 - kt * (dd1_ * (1.0 + s) + d1 * ds_)) / kn
+            ddet = 2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
+        dnum = (2.0 * (dd1_ * c + d1 * dc_) * dl1 + 2.0 * d1 * c * ddl1
+                + (2.0 * (dd1_ * s + d1 * ds_) - dfp) * dl2 + xnum * ddl2)
+        dd1n = dd1_ + (dnum - dd1 * ddet) / det
+        if slide:
+            dt1n = -xi * mu * kn * dd1n
+        else:
+            dnuma = 3.0 * (dc_ * dl2 + c * ddl2) - 2.0 * (ds_ * dl1 + s * ddl1)
+            ddal = (dnuma - dal * ddet) / det
+            dt1n = dt1_ + kt * (dd1_ * dal + d1 * ddal)
+        dsn = (w[rl2, k] + ddl2 - 2.0 * sn * dd1n) / (2.0 * d1n)
+        w[rd1, k] = dd1n
+        w[rs, k] = dsn
+        w[rc, k] = -sn * dsn / cn
+        w[rt1, k] = dt1n
+    return d1n, sn, cn, t1n, slide, bad
+
+
+@numba.njit(**_JIT_INLINE)
+def _hex_stress(l1, d1, s, c, t1, kn, two_r):
+    """Meso-stress of one hexagon, eq. (17): (contribution to sigma_nn, sigma_tt)."""
+    d2 = l1 - 2.0 * d1 * c
+    n1 = kn * (two_r - d1)
+    n2 = kn * (two_r - d2)
+    a = 4.0 * d1 * (n1 * c + t1 * s)  # 4 d1 (N1 cos + T1 sin)
+    b = 4.0 * d1 * (n1 * s - t1 * c)
+    return a * c + 2.0 * n2 * d2, b * s
+
+
+@numba.njit(**_JIT)
+def _hex_stress_d(l1, d1, s, c, t1, kn, two_r, w, rd1, rs, rc, rt1, ds1, ds2):
+    """Derivatives of :func:`_hex_stress` into ``ds1[6]``, ``ds2[6]`` (accumulated into ds1)."""
+    d2 = l1 - 2.0 * d1 * c
+    n1 = kn * (two_r - d1)
+    n2 = kn * (two_r - d2)
+    for k in range(6):
+        dd1 = w[rd1, k]
+        dsk = w[rs, k]
+        dck = w[rc, k]
+        dt1 = w[rt1, k]
+        dd2 = w[0, k] - 2.0 * (dd1 * c + d1 * dck)
+        dn1 = -kn * dd1
+        # sigma_nn = 4 n1 d1 c^2 + 4 t1 d1 c s + 2 n2 d2
+        ds1[k] += (4.0 * ((dn1 * d1 + n1 * dd1) * c * c + 2.0 * n1 * d1 * c * dck)
+                   + 4.0 * ((dt1 * d1 + t1 * dd1) * c * s + t1 * d1 * (dck * s + c * dsk))
+                   + 2.0 * (-kn * dd2 * d2 + n2 * dd2))
+        # sigma_tt = 4 n1 d1 s^2 - 4 t1 d1 c s
+        ds2[k] = (4.0 * ((dn1 * d1 + n1 * dd1) * s * s + 2.0 * n1 * d1 * s * dsk)
+                  - 4.0 * ((dt1 * d1 + t1 * dd1) * c * s + t1 * d1 * (dck * s + c * dsk)))
+
+
+@numba.njit(**_JIT)
+def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r, v0,
+                  nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol):
+    """Integrate one step for every point; see the module docstring.
+
+    Args:
+        deps: ``[n, 6]`` step strain increments (Mandel, tension positive).
+        state0, state1: ``[n, NX + NF K]`` start (read only) and end state.
+        stress: ``[n, 6]`` output stress (Mandel, tension positive).
+        tangent: ``[n, 6, 6]`` output d stress / d deps (or a dummy if not with_tangent).
+        rot: ``[K, 6, 6]`` Mandel rotations of the orientation set; weights: ``[K]``.
+        kn, kt, mu, two_r: contact stiffnesses, tan(phi_g), 2 r_g.
+        v0: V_d12(alpha0), eq. (18).
+        nsub: equal sub-steps of the step (fixed by the caller).
+        event_mode: flag openings instead of buckling (buckled set of state0 frozen).
+        literal: literal eq. (6) instead of the normal projection.
+        hexagon_wise: buckle hexagons separately instead of whole meso-structures.
+        event_tol: a contact is open when 2 r_g - d < -event_tol 2 r_g.
+    """
+    n = deps.shape[0]
+    nk = weights.shape[0]
+    m = state0.shape[1]
+    ec = np.zeros(6)
+    sig = np.zeros(6)
+    tan = np.zeros((6, 6))
+    w = np.zeros((14, 6))
+    dsa1 = np.zeros(6)
+    dsa2 = np.zeros(6)
+    dsb2 = np.zeros(6)
+    de = np.zeros((6, 6))
+    e = np.zeros(6)
+    inv_nsub = 1.0 / nsub
+    open_tol = -event_tol * two_r
+    for p in range(n):
+        for j in range(6):
+            ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
+            sig[j] = 0.0
+            for q in range(6):
+                tan[j, q] = 0.0
+        for f in range(m):
+            state1[p, f] = state0[p, f]
+        for k in range(nk):
+            b = NX + NF * k
+            st = int(state0[p, b + ST])
+            alive_a = (st & BUCKLED_A) == 0
+            alive_b = (st & BUCKLED_B) == 0
+            if not (alive_a or alive_b):
+                continue  # buckled for good: no force, no update
+            st &= ~(SLIDE_A | SLIDE_B)
+            l1 = state0[p, b + L1]
+            l2 = state0[p, b + L2]
+            l3 = state0[p, b + L3]
+            d1 = state0[p, b + D1]
+            sa = state0[p, b + SA]
+            ca = state0[p, b + CA]
+            t1 = state0[p, b + T1]
+            d3 = state0[p, b + D3]
+            sb = state0[p, b + SB]
+            cb = state0[p, b + CB]
+            t3 = state0[p, b + T3]
+            # local strain of one sub-step (compression +): e = R ec / nsub
+            nrow = 6 if literal else 3
+            for i in range(nrow):
+                acc = 0.0
+                for j in range(6):
+                    acc += rot[k, i, j] * ec[j]
+                e[i] = acc * inv_nsub
+            if with_tangent:
+                for i in range(14):
+                    for q in range(6):
+                        w[i, q] = 0.0
+                for i in range(nrow):
+                    for q in range(6):
+                        de[i, q] = rot[k, i, q] * inv_nsub
+            slide_a = False
+            slide_b = False
+            for _ in range(nsub):
+                # kinematic localisation (contraction shortens the branches)
+                if literal:
+                    e12 = e[5] * _SQRT1_2
+                    e13 = e[4] * _SQRT1_2
+                    e23 = e[3] * _SQRT1_2
+                    dl1 = -(e[0] * l1 + e12 * l2 + e13 * l3)
+                    dl2 = -(e12 * l1 + e[1] * l2 + e23 * l3)
+                    dl3 = -(e13 * l1 + e23 * l2 + e[2] * l3)
+                    if with_tangent:
+                        for q in range(6):
+                            f12 = de[5, q] * _SQRT1_2
+                            f13 = de[4, q] * _SQRT1_2
+                            f23 = de[3, q] * _SQRT1_2
+                            w[11, q] = -(de[0, q] * l1 + f12 * l2 + f13 * l3 + e[0] * w[0, q]
+                                         + e12 * w[1, q] + e13 * w[2, q])
+                            w[12, q] = -(f12 * l1 + de[1, q] * l2 + f23 * l3 + e12 * w[0, q]
+                                         + e[1] * w[1, q] + e23 * w[2, q])
+                            w[13, q] = -(f13 * l1 + f23 * l2 + de[2, q] * l3 + e13 * w[0, q]
+                                         + e23 * w[1, q] + e[2] * w[2, q])
+                else:  # normal projection: dl_i = (P deps P^T)_ii l_i, current l_i
+                    dl1 = -e[0] * l1
+                    dl2 = -e[1] * l2
+                    dl3 = -e[2] * l3
+                    if with_tangent:
+                        for q in range(6):
+                            w[11, q] = -(de[0, q] * l1 + e[0] * w[0, q])
+                            w[12, q] = -(de[1, q] * l2 + e[1] * w[1, q])
+                            w[13, q] = -(de[2, q] * l3 + e[2] * w[2, q])
+                bad_a = False
+                bad_b = False
+                if alive_a:
+                    if with_tangent:
+                        d1, sa, ca, t1, slide_a, bad_a = _hex_step_d(
+                            l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r,
+                            w, 1, 12, D1, SA, CA, T1)
+                    else:
+                        d1, sa, ca, t1, slide_a, bad_a = _hex_step(
+                            l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
+                if alive_b:
+                    if with_tangent:
+                        d3, sb, cb, t3, slide_b, bad_b = _hex_step_d(
+                            l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r,
+                            w, 2, 13, D3, SB, CB, T3)
+                    else:
+                        d3, sb, cb, t3, slide_b, bad_b = _hex_step(
+                            l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
+                l1 += dl1
+                l2 += dl2
+                l3 += dl3
+                if with_tangent:
+                    for q in range(6):
+                        w[0, q] += w[11, q]
+                        w[1, q] += w[12, q]
+                        w[2, q] += w[13, q]
+                # opening check: a normal force would become <= 0 (beyond the band)
+                open_a = alive_a and (bad_a or two_r - d1 < open_tol
+                                      or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
+                open_b = alive_b and (bad_b or two_r - d3 < open_tol
+                                      or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
+                if open_a or open_b:
+                    if not hexagon_wise:
+                        open_a = alive_a
+                        open_b = alive_b
+                    if event_mode:  # flag only: the buckled set stays frozen
+                        if open_a:
+                            st |= FLAG_A
+                        if open_b:
+                            st |= FLAG_B
+                    else:
+                        if open_a:
+                            st |= BUCKLED_A
+                            alive_a = False
+                        if open_b:
+                            st |= BUCKLED_B
+                            alive_b = False
+                        if not (alive_a or alive_b):
+                            break
+            if alive_a and slide_a:
+                st |= SLIDE_A
+            if alive_b and slide_b:
+                st |= SLIDE_B
+            state1[p, b + L1] = l1
+            state1[p, b + L2] = l2
+            state1[p, b + L3] = l3
+            state1[p, b + D1] = d1
+            state1[p, b + SA] = sa
+            state1[p, b + CA] = ca
+            state1[p, b + T1] = t1
+            state1[p, b + D3] = d3
+            state1[p, b + SB] = sb
+            state1[p, b + CB] = cb
+            state1[p, b + T3] = t3
+            state1[p, b + ST] = float(st)
+            # meso-stress (17), local frame, diagonal
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            if alive_a:
+                a1, s2 = _hex_stress(l1, d1, sa, ca, t1, kn, two_r)
+                s1 += a1
+            if alive_b:
+                b1, s3 = _hex_stress(l1, d3, sb, cb, t3, kn, two_r)
+                s1 += b1
+            wk = weights[k]
+            for j in range(6):
+                sig[j] += wk * (rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3)
+            if with_tangent:
+                for q in range(6):
+                    dsa1[q] = 0.0
+                    dsa2[q] = 0.0
+                    dsb2[q] = 0.0
+                if alive_a:
+                    _hex_stress_d(l1, d1, sa, ca, t1, kn, two_r, w, D1, SA, CA, T1, dsa1, dsa2)
+                if alive_b:
+                    _hex_stress_d(l1, d3, sb, cb, t3, kn, two_r, w, D3, SB, CB, T3, dsa1, dsb2)
+                for j in range(6):
+                    r0 = wk * rot[k, 0, j]
+                    r1 = wk * rot[k, 1, j]
+                    r2 = wk * rot[k, 2, j]
+                    for q in range(6):
+                        tan[j, q] += r0 * dsa1[q] + r1 * dsa2[q] + r2 * dsb2[q]
+        # volume: V_m = V_d12(alpha0) J, J = exp(-eps_v), eps_v compression positive
+        eps_v = state0[p, 0] + ec[0] + ec[1] + ec[2]
+        state1[p, 0] = eps_v
+        for j in range(6):
+            state1[p, 1 + j] = state0[p, 1 + j] + deps[p, j]
+        inv_vm = math.exp(eps_v) / v0
+        for j in range(6):
+            sc = sig[j] * inv_vm
+            stress[p, j] = to_meso_sign(sc)  # sign conversion: exit
+            if with_tangent:
+                for q in range(6):
+                    # d(-sc)/d(-ec) = d sc / d ec; d(1/V_m)/d ec_q = 1/V_m (q < 3)
+                    tangent[p, j, q] = tan[j, q] * inv_vm + (sc if q < 3 else 0.0)
+
+
+@numba.njit(**_JIT)
+def stress_kernel(state, rot, weights, kn, two_r, v0, stress):
+    """Stress (Mandel, tension positive) carried by ``state``: eqs. (17), (16)."""
+    n = state.shape[0]
+    nk = weights.shape[0]
+    for p in range(n):
+        sg = np.zeros(6)
+        for k in range(nk):
+            b = NX + NF * k
+            st = int(state[p, b + ST])
+            l1 = state[p, b + L1]
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            if (st & BUCKLED_A) == 0:
+                a1, s2 = _hex_stress(l1, state[p, b + D1], state[p, b + SA], state[p, b + CA],
+                                     state[p, b + T1], kn, two_r)
+                s1 += a1
+            if (st & BUCKLED_B) == 0:
+                b1, s3 = _hex_stress(l1, state[p, b + D3], state[p, b + SB], state[p, b + CB],
+                                     state[p, b + T3], kn, two_r)
+                s1 += b1
+            wk = weights[k]
+            for j in range(6):
+                sg[j] += wk * (rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3)
+        inv_vm = math.exp(state[p, 0]) / v0
+        for j in range(6):
+            stress[p, j] = to_meso_sign(sg[j] * inv_vm)
+
+
+# -- fast path: normal projection ---------------------------------------------------------
+# With dl_i = -e_i l_i, hexagon A depends on the step's local normal strains only through
+# (E_n, E_t) and hexagon B through (E_n, E_w), E = R[k, :3] ec. Forward-mode derivatives
+# are then carried as scalars (two directions per hexagon, u = E_n and v = E_t or E_w),
+# and chained to the six Mandel components at the end: d sigma / d ec = R^T G R with
+# G[i, m] = d sigma_loc_i / d E_m. Same algorithm and results as update_kernel.
+
+
+@numba.njit(**_JIT_INLINE)
+def _hex_values(l2, dl1, dl2, d1, s, c, t1, kn, ikn, kt, mu, two_r):
+    """One sub-step of a hexagon (values and the intermediates the derivatives need)."""
+    n1 = kn * (two_r - d1)
+    f2 = n1 * s - t1 * c  # eq. (9b)
+    fp = (f2 - kt * d1 * (1.0 + s)) * ikn
+    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp
+    idet = 1.0 / det
+    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) * idet
+    dal = (3.0 * c * dl2 - 2.0 * s * dl1) * idet
+    tt = t1 + kt * d1 * dal
+    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
+    xi = 1.0 if tt >= 0.0 else -1.0
+    ap = 0.0
+    if slide:
+        ap = xi * mu * (1.0 + s)
+        fp = f2 * ikn
+        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
+        idet = 1.0 / det
+        dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) * idet
+    d1n = d1 + dd1
+    t1n = xi * mu * kn * (two_r - d1n) if slide else tt
+    id1n = 1.0 / d1n
+    sn = 0.5 * (l2 + dl2) * id1n
+    q = 1.0 - sn * sn
+    bad = q <= 0.0  # geometric limit alpha >= 90 deg: treated as an opening
+    if bad:
+        q = 1e-300
+    cn = math.sqrt(q)
+    return d1n, sn, cn, t1n, slide, bad, n1, fp, ap, xi, idet, dd1, dal, id1n
+
+
+@numba.njit(**_JIT_INLINE)
+def _hex_dir(slide, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, s, c, t1, id1n, sn, icn,
+             kn, ikn, kt, mu, dd1_, ds_, dc_, dt1_, ddl1, ddl2, dl2_):
+    """Derivative of one sub-step along one direction; returns D(d1, s, c, T1) after it."""
+    df2 = -kn * dd1_ * s + n1 * ds_ - dt1_ * c - t1 * dc_
+    if slide:
+        dfp = df2 * ikn
+        ddet = (2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
+                + 2.0 * ((dd1_ * c + d1 * dc_) * ap + d1 * c * xi * mu * ds_))
+    else:
+        dfp = (df2 - kt * (dd1_ * (1.0 + s) + d1 * ds_)) * ikn
+        ddet = 2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
+    dnum = (2.0 * (dd1_ * c + d1 * dc_) * dl1 + 2.0 * d1 * c * ddl1
+            + (2.0 * (dd1_ * s + d1 * ds_) - dfp) * dl2 + (2.0 * d1 * s - fp) * ddl2)
+    dd1n = dd1_ + (dnum - dd1 * ddet) * idet
+    if slide:
+        dt1n = -xi * mu * kn * dd1n
+    else:
+        dnuma = 3.0 * (dc_ * dl2 + c * ddl2) - 2.0 * (ds_ * dl1 + s * ddl1)
+        dt1n = dt1_ + kt * (dd1_ * dal + d1 * (dnuma - dal * ddet) * idet)
+    dsn = 0.5 * (dl2_ + ddl2 - 2.0 * sn * dd1n) * id1n
+    return dd1n, dsn, -sn * dsn * icn, dt1n
+
+
+@numba.njit(**_JIT_INLINE)
+def _stress_dir(l1, d1, s, c, t1, kn, two_r, dl1_, dd1, dsk, dck, dt1):
+    """Derivative of :func:`_hex_stress` along one direction: (D sigma_nn, D sigma_tt)."""
+    d2 = l1 - 2.0 * d1 * c
+    n1 = kn * (two_r - d1)
+    n2 = kn * (two_r - d2)
+    dd2 = dl1_ - 2.0 * (dd1 * c + d1 * dck)
+    dn1d1 = -kn * dd1 * d1 + n1 * dd1
+    tt = (dt1 * d1 + t1 * dd1) * c * s + t1 * d1 * (dck * s + c * dsk)
+    g1 = 4.0 * (dn1d1 * c * c + 2.0 * n1 * d1 * c * dck) + 4.0 * tt + 2.0 * (n2 - kn * d2) * dd2
+    g2 = 4.0 * (dn1d1 * s * s + 2.0 * n1 * d1 * s * dsk) - 4.0 * tt
+    return g1, g2
+
+
+@numba.njit(**_JIT)
+def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
+                         v0, nsub, with_tangent, event_mode, hexagon_wise, event_tol):
+    """:func:`update_kernel` for the normal projection (same arguments but ``literal``)."""
+    n = deps.shape[0]
+    nk = weights.shape[0]
+    sig = np.zeros(6)
+    tan = np.zeros((6, 6))
+    ec = np.zeros(6)
+    inv_nsub = 1.0 / nsub
+    ikn = 1.0 / kn
+    open_tol = -event_tol * two_r
+    for p in range(n):
+        for j in range(6):
+            ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
+            sig[j] = 0.0
+            for q in range(6):
+                tan[j, q] = 0.0
+        for f in range(NX):
+            state1[p, f] = state0[p, f]
+        for k in range(nk):
+            b = NX + NF * k
+            st = int(state0[p, b + ST])
+            alive_a = (st & BUCKLED_A) == 0
+            alive_b = (st & BUCKLED_B) == 0
+            if not (alive_a or alive_b):
+                for f in range(NF):
+                    state1[p, b + f] = state0[p, b + f]
+                continue  # buckled for good: no force, no update
+            st &= ~(SLIDE_A | SLIDE_B)
+            l1 = state0[p, b + L1]
+            l2 = state0[p, b + L2]
+            l3 = state0[p, b + L3]
+            d1 = state0[p, b + D1]
+            sa = state0[p, b + SA]
+            ca = state0[p, b + CA]
+            t1 = state0[p, b + T1]
+            d3 = state0[p, b + D3]
+            sb = state0[p, b + SB]
+            cb = state0[p, b + CB]
+            t3 = state0[p, b + T3]
+            # local normal strains of one sub-step, compression positive
+            e0 = 0.0
+            e1 = 0.0
+            e2 = 0.0
+            for j in range(6):
+                e0 += rot[k, 0, j] * ec[j]
+                e1 += rot[k, 1, j] * ec[j]
+                e2 += rot[k, 2, j] * ec[j]
+            e0 *= inv_nsub
+            e1 *= inv_nsub
+            e2 *= inv_nsub
+            # derivatives: l_i wrt E_i; hexagon A wrt (E_n, E_t), B wrt (E_n, E_w)
+            l1u = 0.0
+            l2v = 0.0
+            l3v = 0.0
+            d1u = sau = cau = t1u = 0.0
+            d1v = sav = cav = t1v = 0.0
+            d3u = sbu = cbu = t3u = 0.0
+            d3v = sbv = cbv = t3v = 0.0
+            slide_a = False
+            slide_b = False
+            for _ in range(nsub):
+                dl1 = -e0 * l1  # normal projection, current l_i
+                dl2 = -e1 * l2
+                dl3 = -e2 * l3
+                dl1u = -(inv_nsub * l1 + e0 * l1u)
+                dl2v = -(inv_nsub * l2 + e1 * l2v)
+                dl3v = -(inv_nsub * l3 + e2 * l3v)
+                bad_a = False
+                bad_b = False
+                if alive_a:
+                    (d1n, sn, cn, t1n, slide_a, bad_a, n1, fp, ap, xi, idet, dd1,
+                     dal, id1n) = _hex_values(l2, dl1, dl2, d1, sa, ca, t1, kn, ikn, kt, mu, two_r)
+                    if with_tangent:
+                        icn = 1.0 / cn
+                        d1u, sau, cau, t1u = _hex_dir(
+                            slide_a, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, sa, ca, t1,
+                            id1n, sn, icn, kn, ikn, kt, mu, d1u, sau, cau, t1u, dl1u, 0.0, 0.0)
+                        d1v, sav, cav, t1v = _hex_dir(
+                            slide_a, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, sa, ca, t1,
+                            id1n, sn, icn, kn, ikn, kt, mu, d1v, sav, cav, t1v, 0.0, dl2v, l2v)
+                    d1, sa, ca, t1 = d1n, sn, cn, t1n
+                if alive_b:
+                    (d3n, sn, cn, t3n, slide_b, bad_b, n1, fp, ap, xi, idet, dd1,
+                     dal, id1n) = _hex_values(l3, dl1, dl3, d3, sb, cb, t3, kn, ikn, kt, mu, two_r)
+                    if with_tangent:
+                        icn = 1.0 / cn
+                        d3u, sbu, cbu, t3u = _hex_dir(
+                            slide_b, xi, ap, fp, idet, dd1, dal, n1, dl1, dl3, d3, sb, cb, t3,
+                            id1n, sn, icn, kn, ikn, kt, mu, d3u, sbu, cbu, t3u, dl1u, 0.0, 0.0)
+                        d3v, sbv, cbv, t3v = _hex_dir(
+                            slide_b, xi, ap, fp, idet, dd1, dal, n1, dl1, dl3, d3, sb, cb, t3,
+                            id1n, sn, icn, kn, ikn, kt, mu, d3v, sbv, cbv, t3v, 0.0, dl3v, l3v)
+                    d3, sb, cb, t3 = d3n, sn, cn, t3n
+                l1 += dl1
+                l2 += dl2
+                l3 += dl3
+                l1u += dl1u
+                l2v += dl2v
+                l3v += dl3v
+                # opening check: a normal force would become <= 0 (beyond the band)
+                open_a = alive_a and (bad_a or two_r - d1 < open_tol
+                                      or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
+                open_b = alive_b and (bad_b or two_r - d3 < open_tol
+                                      or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
+                if open_a or open_b:
+                    if not hexagon_wise:
+                        open_a = alive_a
+                        open_b = alive_b
+                    if event_mode:  # flag only: the buckled set stays frozen
+                        if open_a:
+                            st |= FLAG_A
+                        if open_b:
+                            st |= FLAG_B
+                    else:
+                        if open_a:
+                            st |= BUCKLED_A
+                            alive_a = False
+                        if open_b:
+                            st |= BUCKLED_B
+                            alive_b = False
+                        if not (alive_a or alive_b):
+                            break
+            if alive_a and slide_a:
+                st |= SLIDE_A
+            if alive_b and slide_b:
+                st |= SLIDE_B
+            state1[p, b + L1] = l1
+            state1[p, b + L2] = l2
+            state1[p, b + L3] = l3
+            state1[p, b + D1] = d1
+            state1[p, b + SA] = sa
+            state1[p, b + CA] = ca
+            state1[p, b + T1] = t1
+            state1[p, b + D3] = d3
+            state1[p, b + SB] = sb
+            state1[p, b + CB] = cb
+            state1[p, b + T3] = t3
+            state1[p, b + ST] = float(st)
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            if alive_a:
+                a1, s2 = _hex_stress(l1, d1, sa, ca, t1, kn, two_r)
+                s1 += a1
+            if alive_b:
+                b1, s3 = _hex_stress(l1, d3, sb, cb, t3, kn, two_r)
+                s1 += b1
+            wk = weights[k]
+            s1 *= wk
+            s2 *= wk
+            s3 *= wk
+            for j in range(6):
+                sig[j] += rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3
+            if with_tangent:
+                g00 = g01 = g02 = g10 = g11 = g20 = g22 = 0.0
+                if alive_a:
+                    a1u, a2u = _stress_dir(l1, d1, sa, ca, t1, kn, two_r, l1u, d1u, sau, cau, t1u)
+                    a1v, a2v = _stress_dir(l1, d1, sa, ca, t1, kn, two_r, 0.0, d1v, sav, cav, t1v)
+                    g00 += a1u
+                    g01 = a1v
+                    g10 = a2u
+                    g11 = a2v
+                if alive_b:
+                    b1u, b3u = _stress_dir(l1, d3, sb, cb, t3, kn, two_r, l1u, d3u, sbu, cbu, t3u)
+                    b1v, b3v = _stress_dir(l1, d3, sb, cb, t3, kn, two_r, 0.0, d3v, sbv, cbv, t3v)
+                    g00 += b1u
+                    g02 = b1v
+                    g20 = b3u
+                    g22 = b3v
+                for q in range(6):
+                    r0 = rot[k, 0, q] * wk
+                    r1 = rot[k, 1, q] * wk
+                    r2 = rot[k, 2, q] * wk
+                    h0 = g00 * r0 + g01 * r1 + g02 * r2
+                    h1 = g10 * r0 + g11 * r1
+                    h2 = g20 * r0 + g22 * r2
+                    for j in range(6):
+                        tan[j, q] += rot[k, 0, j] * h0 + rot[k, 1, j] * h1 + rot[k, 2, j] * h2
+        # volume: V_m = V_d12(alpha0) J, J = exp(-eps_v), eps_v compression positive
+        eps_v = state0[p, 0] + ec[0] + ec[1] + ec[2]
+        state1[p, 0] = eps_v
+        for j in range(6):
+            state1[p, 1 + j] = state0[p, 1 + j] + deps[p, j]
+        inv_vm = math.exp(eps_v) / v0
+        for j in range(6):
+            sc = sig[j] * inv_vm
+            stress[p, j] = to_meso_sign(sc)  # sign conversion: exit
+            if with_tangent:
+                for q in range(6):
+                    # d(-sc)/d(-ec) = d sc / d ec; d(1/V_m)/d ec_q = 1/V_m (q < 3)
+                    tangent[p, j, q] = tan[j, q] * inv_vm + (sc if q < 3 else 0.0)

@@ -1,0 +1,213 @@
+"""A batched material as a quadrature-space external operator of DOLFINx.
+
+:class:`MaterialOperator` wraps any :class:`h3d_fenicsx.material.Material`
+into a :class:`dolfinx_external_operator.FEMExternalOperator` ``sigma(deps)``
+whose operand is the Mandel strain increment of the step, ``deps =
+eps(Du)``, and whose derivative is the consistent tangent. Both come from one
+call of ``material.update`` per Newton iterate.
+
+The material state lives in two arrays over all local quadrature points
+(owned and ghost cells, in the layout of the quadrature space):
+``state0`` is the committed state at the start of the step, ``state1`` the
+trial state of the last evaluation. :meth:`advance` commits the trial state
+after a converged step, :meth:`revert` discards it after a failed one; both
+also reset the stress coefficient, so the residual never sees a stress that
+belongs to another state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import basix.ufl
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx_external_operator import (
+    FEMExternalOperator,
+    evaluate_external_operators,
+    evaluate_operands,
+    replace_external_operators,
+)
+from mpi4py import MPI
+
+from h3d_fenicsx.material import Material
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def mandel_strain(u) -> ufl.core.expr.Expr:
+    """Small strain of ``u`` as a UFL Mandel vector (xx, yy, zz, √2yz, √2xz, √2xy)."""
+    e = ufl.sym(ufl.grad(u))
+    return ufl.as_vector(
+        [e[0, 0], e[1, 1], e[2, 2], _SQRT2 * e[1, 2], _SQRT2 * e[0, 2], _SQRT2 * e[0, 1]]
+    )
+
+
+def mandel_to_tensor(v) -> ufl.core.expr.Expr:
+    """The symmetric UFL tensor of a Mandel vector."""
+    s = 1.0 / _SQRT2
+    return ufl.as_matrix(
+        [[v[0], s * v[5], s * v[4]], [s * v[5], v[1], s * v[3]], [s * v[4], s * v[3], v[2]]]
+    )
+
+
+class MaterialOperator:
+    """The stress of a batched material at the quadrature points of a mesh.
+
+    Args:
+        mesh: The mesh (3D).
+        material: The constitutive law.
+        du: The displacement increment of the step (the Newton unknown).
+        quadrature_degree: Degree of the quadrature rule of the stress.
+
+    Attributes:
+        sigma: The external operator ``sigma(deps)`` to put into forms.
+        dx: The matching integration measure.
+        state0: Committed state ``[n_points, m]`` (owned and ghost points).
+        state1: Trial state of the last evaluation.
+        n_owned_points: Points in owned cells (the first ones of the arrays).
+    """
+
+    def __init__(self, mesh, material: Material, du: fem.Function, quadrature_degree: int = 2):
+        self.mesh = mesh
+        self.material = material
+        cell = mesh.topology.cell_name()
+        self.stress_space = fem.functionspace(
+            mesh, basix.ufl.quadrature_element(cell, degree=quadrature_degree, value_shape=(6,))
+        )
+        self.scalar_space = fem.functionspace(
+            mesh, basix.ufl.quadrature_element(cell, degree=quadrature_degree)
+        )
+        self.dx = ufl.Measure(
+            "dx",
+            domain=mesh,
+            metadata={"quadrature_degree": quadrature_degree, "quadrature_scheme": "default"},
+        )
+        self.sigma = FEMExternalOperator(
+            mandel_strain(du),
+            function_space=self.stress_space,
+            external_function=self._external_function,
+            name="stress",
+        )
+        cmap = mesh.topology.index_map(mesh.topology.dim)
+        n_cells = cmap.size_local + cmap.num_ghosts
+        n_qp = self.stress_space.element.interpolation_points.shape[0]
+        self.points_per_cell = n_qp
+        self.n_points = n_cells * n_qp
+        self.n_owned_points = cmap.size_local * n_qp
+        self.state0 = np.ascontiguousarray(material.initial_state(self.n_points))
+        self.state1 = self.state0.copy()
+        self.stress = np.zeros((self.n_points, 6))
+        self.tangent = np.zeros((self.n_points, 6, 6))
+        self._stress_coefficients: list[fem.Function] = []
+        self.n_evaluations = 0
+
+    # -- forms -----------------------------------------------------------------
+    def replace_in(self, residual, jacobian):
+        """Replace the operator in a residual and its Jacobian (UFL forms).
+
+        Returns:
+            ``(residual, jacobian, operators)``: the two forms to compile and
+            the handle to pass to :meth:`evaluate` for them.
+        """
+        f_replaced, f_operators = replace_external_operators(residual)
+        j_replaced, j_operators = replace_external_operators(jacobian)
+        for op in f_operators:
+            if all(op.ref_coefficient is not c for c in self._stress_coefficients):
+                self._stress_coefficients.append(op.ref_coefficient)
+        return f_replaced, j_replaced, (f_operators, j_operators)
+
+    @property
+    def stress_function(self) -> fem.Function:
+        """The quadrature-space stress coefficient (Mandel) used in the forms."""
+        return self.sigma.ref_coefficient
+
+    def _external_function(self, derivatives):
+        if derivatives == (0,):
+            return self._stress_impl
+        if derivatives == (1,):
+            return self._tangent_impl
+        raise NotImplementedError(f"no external function for derivatives {derivatives}")
+
+    def _run_update(self, deps_eval: np.ndarray, with_tangent: bool) -> None:
+        deps = np.ascontiguousarray(deps_eval.reshape(self.n_points, 6))
+        self.material.update(
+            deps, self.state0, self.stress, self.tangent if with_tangent else None, self.state1
+        )
+        self.n_evaluations += 1
+
+    def _stress_impl(self, deps_eval):
+        self._run_update(deps_eval, with_tangent=False)
+        return self.stress.reshape(-1)
+
+    def _tangent_impl(self, deps_eval):
+        self._run_update(deps_eval, with_tangent=True)
+        return self.tangent.reshape(-1)
+
+    # -- evaluation and state ----------------------------------------------------
+    def evaluate(self, operators) -> None:
+        """Update stress and tangent at the current ``du`` (the SNES callback).
+
+        One material update gives both: the tangent operators of the Jacobian
+        are evaluated through the external-operator machinery, the stress
+        coefficient is set from the same update.
+
+        Args:
+            operators: The handle returned by :meth:`replace_in`.
+        """
+        f_operators, j_operators = operators
+        operands = evaluate_operands(f_operators)
+        if j_operators:
+            evaluate_external_operators(j_operators, operands)
+            self._publish_stress()
+        else:
+            evaluate_external_operators(f_operators, operands)
+
+    def _publish_stress(self) -> None:
+        for coefficient in self._stress_coefficients:
+            coefficient.x.array[:] = self.stress.reshape(-1)
+            coefficient.x.scatter_forward()
+
+    def _set_stress_from(self, state: np.ndarray) -> None:
+        self.stress[:] = self.material.stress_of(state)
+        self._publish_stress()
+
+    def advance(self) -> None:
+        """Commit the trial state of the last evaluation (after a converged step)."""
+        self.state0[:] = self.state1
+        self._set_stress_from(self.state0)
+
+    def revert(self) -> None:
+        """Discard the trial state (after a failed step)."""
+        self.state1[:] = self.state0
+        self._set_stress_from(self.state0)
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Replace the committed state, e.g. by a preloaded or saved one.
+
+        Args:
+            state: ``[n_points, m]``, or ``[1, m]`` to copy one state to every point.
+        """
+        self.state0[:] = state
+        self.state1[:] = self.state0
+        self._set_stress_from(self.state0)
+
+    # -- events ----------------------------------------------------------------
+    def pending_events(self) -> int:
+        """Flagged events in the committed state, summed over owned points of all ranks."""
+        local = int(self.material.pending_events(self.state0)[: self.n_owned_points].sum())
+        return self.mesh.comm.allreduce(local, op=MPI.SUM)
+
+    def commit_events(self) -> int:
+        """Commit flagged events on every local point; return the global count (owned)."""
+        before = self.material.pending_events(self.state0)[: self.n_owned_points].sum()
+        self.material.commit_events(self.state0)
+        self.state1[:] = self.state0
+        self._set_stress_from(self.state0)
+        return self.mesh.comm.allreduce(int(before), op=MPI.SUM)
+
+    # -- output ----------------------------------------------------------------
+    def quantities(self) -> dict[str, np.ndarray]:
+        """Per-point quantities of the committed state, ``name -> [n_points]``."""
+        return self.material.quantities(self.state0)

@@ -1,0 +1,396 @@
+"""The drained triaxial test on a cylindrical specimen, by finite elements.
+
+Stages:
+
+1. isotropic compression: the confining pressure ``p0`` acts on the top and
+   lateral faces (traction ``-p0 n``), the bottom is held in z; or, for a law
+   preloaded at the material point, the specimen starts from that state;
+2. drained axial compression: the top face is displaced down (prescribed
+   ``u_z``) while the lateral pressure stays ``p0``.
+
+Platens are smooth by default: only ``u_z`` is prescribed on the ends, and the
+rigid-body modes are removed by constraints that a homogeneous deformation
+satisfies (``u_x = u_y = 0`` at the centres of both end faces, ``u_y = 0`` at
+the point ``(R, 0, 0)``), so the response is homogeneous. Rough platens fix
+``u_x = u_y`` on both ends.
+
+Kinematics: small strain on the reference mesh; the strain is the sum of the
+step increments. Results are reported in the soil-mechanics convention
+(compression positive): ``eps_a`` from the start of axial loading,
+``q = sigma_a - sigma_r`` with ``sigma_a`` from the platen reaction over the
+reference area, ``p = (sigma_a + 2 sigma_r) / 3``, ``eps_v`` from the start of
+axial loading; ``q_avg`` from the volume average of the stress is reported as
+a check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import ufl
+from dolfinx import fem, mesh as dmesh
+from mpi4py import MPI
+
+from h3d_fenicsx.material import Material
+from h3d_fenicsx.mesh import BOTTOM, LATERAL, TOP, read_specimen
+from h3d_fenicsx.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.solver import LoadStepper, StepFailure, StepSolver, Timers
+
+
+@dataclasses.dataclass
+class TriaxialSettings:
+    """Options of the FE triaxial test (SI units; strains as fractions).
+
+    Attributes:
+        mesh: The specimen mesh (``.msh``, see :mod:`h3d_fenicsx.mesh`).
+        confining_pressure: p0 (Pa), > 0.
+        final_axial_strain: Axial strain at the end (fraction), in (0, 0.5].
+        axial_step: First axial strain increment.
+        min_axial_step: Smallest increment before the run is declared failed.
+        max_axial_step: Largest increment.
+        isotropic_steps: Load steps of the FE isotropic stage.
+        degree: Polynomial degree of the displacement.
+        quadrature_degree: Degree of the quadrature of the stress.
+        platens: ``"smooth"`` or ``"rough"``.
+        write_every: Write fields every N axial steps (0: only at the end).
+        output: Results folder.
+    """
+
+    mesh: Path
+    confining_pressure: float = 200e3
+    final_axial_strain: float = 0.25
+    axial_step: float = 1e-3
+    min_axial_step: float = 1e-6
+    max_axial_step: float | None = None
+    isotropic_steps: int = 1
+    degree: int = 2
+    quadrature_degree: int = 2
+    platens: str = "smooth"
+    write_every: int = 10
+    output: Path = Path("results")
+    rtol: float = 1e-9
+    atol: float = 1e-10
+
+    def validate(self) -> None:
+        """Raise ValueError naming any value out of range (before any work)."""
+        checks = [
+            (self.confining_pressure > 0 and math.isfinite(self.confining_pressure),
+             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
+            (0 < self.final_axial_strain <= 0.5,
+             f"final axial strain = {self.final_axial_strain!r} must be in (0, 0.5]"),
+            (0 < self.axial_step <= self.final_axial_strain,
+             f"axial step = {self.axial_step!r} must be in (0, final axial strain]"),
+            (0 < self.min_axial_step <= self.axial_step,
+             f"minimum axial step = {self.min_axial_step!r} must be in (0, axial step]"),
+            (self.max_axial_step is None or self.max_axial_step >= self.axial_step,
+             f"maximum axial step = {self.max_axial_step!r} must be >= axial step"),
+            (self.isotropic_steps >= 1, f"isotropic steps = {self.isotropic_steps} must be >= 1"),
+            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
+            (self.quadrature_degree >= 1,
+             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
+            (self.platens in ("smooth", "rough"),
+             f"platens = {self.platens!r} must be 'smooth' or 'rough'"),
+            (self.write_every >= 0, f"write_every = {self.write_every} must be >= 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        if not Path(self.mesh).is_file():
+            raise FileNotFoundError(
+                f"mesh file {str(self.mesh)!r} does not exist; generate one with "
+                f"'python -m h3d_fenicsx.mesh {self.mesh}' or use one of meshes/*.msh"
+            )
+
+
+HISTORY_COLUMNS = [
+    "step", "eps_a", "q", "p", "eps_v", "q_avg", "p_avg", "sigma_r_avg",
+    "newton_iterations", "d_eps_a", "attempts", "event_rounds", "events", "wall_s",
+]
+
+
+class TriaxialSpecimen:
+    """The FE model of the specimen: mesh, spaces, operator, solvers, measures.
+
+    Args:
+        comm: MPI communicator.
+        settings: Validated settings.
+        material: The constitutive law at every quadrature point.
+    """
+
+    def __init__(self, comm, settings: TriaxialSettings, material: Material):
+        settings.validate()
+        self.comm = comm
+        self.settings = settings
+        self.material = material
+        self.mesh, self.facet_tags, self.height, self.radius = read_specimen(settings.mesh, comm)
+        msh = self.mesh
+        self.V = fem.functionspace(msh, ("Lagrange", settings.degree, (3,)))
+        self.u = fem.Function(self.V, name="displacement")
+        self.du = fem.Function(self.V, name="displacement_increment")
+        self.operator = MaterialOperator(msh, material, self.du, settings.quadrature_degree)
+        self.timers = Timers()
+
+        self.pressure = fem.Constant(msh, 0.0)
+        self.top_increment = fem.Constant(msh, 0.0)
+        ds = ufl.Measure("ds", domain=msh, subdomain_data=self.facet_tags)
+        n = ufl.FacetNormal(msh)
+
+        def external(v):
+            return -self.pressure * ufl.inner(n, v) * (ds(TOP) + ds(LATERAL))
+
+        bcs_iso, bcs_axial, top_z = self._boundary_conditions()
+        self.top_z_dofs = top_z
+        # Forces of order p0 on the faces: the tolerance follows the load.
+        force_scale = settings.confining_pressure * 2 * math.pi * self.radius * self.height
+        common = dict(force_scale=force_scale, rtol=settings.rtol, atol=settings.atol,
+                      timers=self.timers)
+        self.iso_solver = StepSolver(self.operator, self.du, external, bcs_iso,
+                                     prefix="h3d_iso_", **common)
+        self.axial_solver = StepSolver(self.operator, self.du, external, bcs_axial,
+                                       prefix="h3d_axial_", **common)
+
+        # Measures of the response (assembled from the committed stress).
+        dx = self.operator.dx
+        sig = self.operator.stress_function
+        self.v_reaction = fem.Function(self.V)
+        self.v_reaction.x.array[top_z] = 1.0
+        self._reaction_form = fem.form(ufl.inner(sig, mandel_strain(self.v_reaction)) * dx)
+        self._stress_forms = [fem.form(sig[i] * dx) for i in range(3)]
+        self._trace_form = fem.form(ufl.div(self.u) * dx)
+        self.volume = self._assemble(fem.form(1.0 * dx))
+        # Reference area of the discrete specimen (a prism): small strain.
+        self.area = self.volume / self.height
+
+    # -- set-up -------------------------------------------------------------------
+    def _boundary_conditions(self):
+        msh, tags, V = self.mesh, self.facet_tags, self.V
+        fdim = msh.topology.dim - 1
+        zero = fem.Constant(msh, 0.0)
+        msh.topology.create_connectivity(fdim, msh.topology.dim)
+        msh.topology.create_connectivity(0, msh.topology.dim)
+
+        def face_dofs(tag, component):
+            return fem.locate_dofs_topological(V.sub(component), fdim, tags.find(tag))
+
+        def point_dofs(x0, component):
+            tol = 1e-6 * self.height
+            verts = dmesh.locate_entities(
+                msh, 0, lambda x: np.linalg.norm(x - np.reshape(x0, (3, 1)), axis=0) < tol
+            )
+            found = self.comm.allreduce(len(verts), op=MPI.SUM)
+            if found == 0:
+                raise ValueError(f"the mesh has no vertex at {x0} (needed for the constraints)")
+            return fem.locate_dofs_topological(V.sub(component), 0, verts)
+
+        bottom_z = fem.dirichletbc(zero, face_dofs(BOTTOM, 2), V.sub(2))
+        top_z_dofs = face_dofs(TOP, 2)
+        top_z = fem.dirichletbc(self.top_increment, top_z_dofs, V.sub(2))
+        H, R = self.height, self.radius
+        rigid = [
+            fem.dirichletbc(zero, point_dofs((0, 0, 0), 0), V.sub(0)),
+            fem.dirichletbc(zero, point_dofs((0, 0, 0), 1), V.sub(1)),
+            fem.dirichletbc(zero, point_dofs((0, 0, H), 0), V.sub(0)),
+            fem.dirichletbc(zero, point_dofs((0, 0, H), 1), V.sub(1)),
+            fem.dirichletbc(zero, point_dofs((R, 0, 0), 1), V.sub(1)),
+        ]
+        iso = [bottom_z, *rigid]
+        if self.settings.platens == "smooth":
+            axial = [bottom_z, top_z, *rigid]
+        else:
+            grip = [fem.dirichletbc(zero, face_dofs(face, c), V.sub(c))
+                    for face in (BOTTOM, TOP) for c in (0, 1)]
+            axial = [bottom_z, top_z, *grip]
+        return iso, axial, top_z_dofs
+
+    def _assemble(self, form) -> float:
+        return self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+    # -- measures -------------------------------------------------------------------
+    def response(self) -> dict[str, float]:
+        """Axial force, average stresses and volumetric strain of the committed state.
+
+        Signs: tension positive here (the FE convention); the caller converts.
+        """
+        reaction = self._assemble(self._reaction_form)
+        avg = [self._assemble(f) / self.volume for f in self._stress_forms]
+        trace = self._assemble(self._trace_form) / self.volume
+        top_uz = self._top_uz()
+        return {"reaction_z": reaction, "s_xx": avg[0], "s_yy": avg[1], "s_zz": avg[2],
+                "trace_eps": trace, "top_uz": top_uz}
+
+    def _top_uz(self) -> float:
+        local = self.u.x.array[self.top_z_dofs]
+        value = float(local[0]) if len(local) else -np.inf
+        return self.comm.allreduce(value, op=MPI.MAX)
+
+    def quantity_averages(self) -> dict[str, float]:
+        """Specimen averages (quadrature-weighted) of the material's per-point quantities."""
+        op = self.operator
+        q = op.quantities()
+        n_owned = op.n_owned_points
+        out = {}
+        weights = self._point_volumes()
+        total = self.comm.allreduce(weights.sum(), op=MPI.SUM)
+        for name, values in q.items():
+            local = float((values[:n_owned] * weights).sum())
+            out[name] = self.comm.allreduce(local, op=MPI.SUM) / total
+        return out
+
+    def _point_volumes(self) -> np.ndarray:
+        if not hasattr(self, "_pv"):
+            f = fem.Function(self.operator.scalar_space)
+            v = ufl.TestFunction(self.operator.scalar_space)
+            vec = fem.assemble_vector(fem.form(v * self.operator.dx))
+            f.x.array[:] = vec.array
+            self._pv = f.x.array[: self.operator.n_owned_points].copy()
+        return self._pv
+
+
+def run_triaxial(
+    comm,
+    settings: TriaxialSettings,
+    material: Material,
+    initial_state: np.ndarray | None = None,
+    log=None,
+    write_fields: bool = True,
+    metadata: dict | None = None,
+):
+    """Run the drained triaxial test and write its results.
+
+    Args:
+        comm: MPI communicator.
+        settings: The test settings (validated here, before the mesh is read).
+        material: The law.
+        initial_state: A state ``[1, m]`` equilibrated with ``p0`` (e.g. from
+            a material-point isotropic compression); it is copied to every
+            point and the FE isotropic stage is skipped. ``None``: the FE
+            isotropic stage applies ``p0`` in ``isotropic_steps`` steps.
+        log: Progress printer (rank 0), default: silent.
+        write_fields: Write XDMF fields.
+        metadata: Extra sections for ``run.json``.
+
+    Returns:
+        ``(history, specimen, stepper)``; ``history`` maps column names to arrays.
+
+    Raises:
+        StepFailure: The run collapsed; the outputs so far are written.
+    """
+    from h3d_fenicsx.output import FieldWriter, HistoryWriter, plot_history, write_metadata
+
+    log = log or (lambda *a, **k: None)
+    settings.validate()
+    out = Path(settings.output)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    t_start = time.perf_counter()
+    spec = TriaxialSpecimen(comm, settings, material)
+    op = spec.operator
+    p0 = settings.confining_pressure
+    n_cells = spec.mesh.topology.index_map(3).size_global
+    log(f"mesh {settings.mesh}: {n_cells} cells, {spec.V.dofmap.index_map.size_global * 3} dofs, "
+        f"{comm.allreduce(op.n_owned_points)} quadrature points, {comm.size} rank(s)")
+    write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
+                   material=material.describe(), mesh_sha256=_sha(settings.mesh),
+                   cells=n_cells, **(metadata or {}))
+
+    # Stage 1: isotropic compression.
+    spec.pressure.value = p0
+    if initial_state is not None:
+        op.set_state(np.broadcast_to(initial_state, op.state0.shape))
+        iso_result = spec.iso_solver.solve()  # equilibrium check of the preloaded state
+        if not iso_result.converged:
+            raise StepFailure(f"the preloaded isotropic state is not in equilibrium: "
+                              f"{iso_result.describe()}")
+        spec.u.x.array[:] += spec.du.x.array
+        op.advance()
+        spec.du.x.array[:] = 0.0
+    else:
+        def set_iso(t_a, t_b):
+            spec.pressure.value = p0 * t_b
+
+        stepper = LoadStepper(spec.iso_solver, spec.u, set_iso, dt=1.0 / settings.isotropic_steps,
+                              dt_min=1e-4, log=log)
+        spec.pressure.value = 0.0
+        stepper.run(0.0, 1.0)
+        spec.pressure.value = p0
+    ref = spec.response()
+    log(f"isotropic stage done: mean stress {-(ref['s_xx'] + ref['s_yy'] + ref['s_zz']) / 3:.6g} Pa"
+        f" (target {p0:.6g} Pa)")
+
+    # Stage 2: drained axial compression, strain controlled at the top.
+    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
+    history = HistoryWriter(out / "history.csv", columns, comm)
+    fields = FieldWriter(out / "fields.xdmf", op, spec.u) if write_fields else None
+    if fields is not None:
+        fields.write(0.0)
+
+    def set_axial(t_a, t_b):
+        spec.top_increment.value = -(t_b - t_a) * spec.height
+        spec.pressure.value = p0
+
+    def record(step) -> dict:
+        r = spec.response()
+        eps_a = -(r["top_uz"] - ref["top_uz"]) / spec.height
+        sigma_a = -r["reaction_z"] / spec.area
+        q = sigma_a - p0
+        sigma_r_avg = -(r["s_xx"] + r["s_yy"]) / 2
+        sigma_a_avg = -r["s_zz"]
+        row = {
+            "step": step.index if step else 0, "eps_a": eps_a, "q": q,
+            "p": (sigma_a + 2 * p0) / 3, "eps_v": -(r["trace_eps"] - ref["trace_eps"]),
+            "q_avg": sigma_a_avg - sigma_r_avg, "p_avg": (sigma_a_avg + 2 * sigma_r_avg) / 3,
+            "sigma_r_avg": sigma_r_avg,
+            "newton_iterations": step.iterations if step else 0,
+            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
+            "event_rounds": step.event_rounds if step else 0, "events": step.events if step else 0,
+            "wall_s": time.perf_counter() - t_start,
+        }
+        for k, v in spec.quantity_averages().items():
+            row[f"avg_{k}"] = v
+        return row
+
+    history.append(record(None))
+    final = settings.final_axial_strain
+
+    def on_step(step):
+        row = record(step)
+        history.append(row)
+        elapsed = time.perf_counter() - t_start
+        eta = elapsed / max(row["eps_a"], 1e-12) * (final - row["eps_a"])
+        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa"
+            f"  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}"
+            f"  d_eps_a {step.dt:.2e}  events {step.events:4d}  wall {elapsed:7.1f} s"
+            f"  eta {eta:6.0f} s")
+        if fields is not None and settings.write_every and step.index % settings.write_every == 0:
+            fields.write(row["eps_a"])
+
+    stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=settings.axial_step,
+                          dt_min=settings.min_axial_step,
+                          dt_max=settings.max_axial_step or settings.axial_step, log=log)
+    failure = None
+    try:
+        stepper.run(0.0, final, on_step=on_step)
+    except StepFailure as exc:
+        failure = exc
+    finally:
+        if fields is not None:
+            fields.write_final(history.rows[-1]["eps_a"])
+            fields.close()
+        cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v")}
+        if comm.rank == 0 and len(cols["eps_a"]) > 1:
+            plot_history(out / "history.png", cols,
+                         title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
+    if failure is not None:
+        raise failure
+    return {c: history.column(c) for c in columns}, spec, stepper
+
+
+def _sha(path) -> str:
+    from h3d_fenicsx.output import file_sha256
+
+    return file_sha256(path)

@@ -1,0 +1,45 @@
+"""Shared fixtures.
+
+The suite runs serially (``pytest tests``) and under MPI
+(``mpirun -n 2 pytest tests``); tests that need DOLFINx are skipped where it is
+not installed, so the kernel and driver tests run on any Python with Numba.
+"""
+
+import tempfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+MESHES = REPO / "meshes"
+
+
+@pytest.fixture
+def comm():
+    mpi4py = pytest.importorskip("mpi4py")
+    return mpi4py.MPI.COMM_WORLD
+
+
+@pytest.fixture
+def shared_tmp(comm):
+    """A temporary folder that every rank sees (created by rank 0)."""
+    path = tempfile.mkdtemp(prefix="h3d-test-") if comm.rank == 0 else None
+    path = Path(comm.bcast(path, root=0))
+    yield path
+    comm.barrier()
+
+
+@pytest.fixture
+def small_mesh() -> Path:
+    return MESHES / "cylinder_n2.msh"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests that need no MPI (kernel, parameters, drivers) as ``serial``.
+
+    ``tests/run_suite.sh`` runs the ``test_fe_*`` modules again under
+    ``mpirun -n 2`` and skips these there: they would only repeat themselves.
+    """
+    for item in items:
+        if not item.path.name.startswith("test_fe_"):
+            item.add_marker(pytest.mark.serial)

@@ -1,0 +1,25 @@
+#!/bin/bash
+# The whole test suite, serially and on 2 MPI ranks (inside the image, or on a
+# Debian sid machine with the stack installed). Exit status: non-zero if any
+# of the two runs failed.
+#
+#   bash tests/run_suite.sh            # both runs
+#   SUITE_TIMEOUT=1200 bash tests/run_suite.sh
+set -u
+cd "$(dirname "$0")/.."
+limit=${SUITE_TIMEOUT:-1500}
+status=0
+
+echo "== serial: pytest tests"
+start=$(date +%s)
+timeout "$limit" python -m pytest -q -p no:cacheprovider tests || status=1
+echo "== serial run took $(( $(date +%s) - start )) s"
+
+echo "== parallel: mpirun -n 2 pytest tests -m 'not serial'"
+start=$(date +%s)
+# Only rank 0 reports; both ranks run every test collectively.
+timeout "$limit" mpirun -n 2 bash -c \
+  'if [ "${OMPI_COMM_WORLD_RANK:-0}" = 0 ]; then exec python -m pytest -q -p no:cacheprovider -m "not serial" tests;
+   else exec python -m pytest -q -p no:cacheprovider -m "not serial" tests >/dev/null 2>&1; fi' || status=1
+echo "== parallel run took $(( $(date +%s) - start )) s"
+exit $status

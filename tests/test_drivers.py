@@ -1,0 +1,311 @@
+"""Tests of the material-point drivers (h3d_fenicsx.drivers).
+
+Linear elasticity gives exact answers for every test; small toy laws check the
+cut-and-retry logic and the event loop; the 3D-H tests run when the kernel
+(h3d_fenicsx.h3d) is present.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from h3d_fenicsx import drivers as dr
+from h3d_fenicsx.elastic import LinearElastic
+from h3d_fenicsx.material import Material
+
+E, NU = 80e6, 0.3
+K = E / (3 * (1 - 2 * NU))
+G = E / (2 * (1 + NU))
+P0 = 150e3
+
+
+@pytest.fixture
+def elastic():
+    return LinearElastic(E, NU)
+
+
+def lateral_error(res: dr.PointResults, confining: float) -> float:
+    """Largest relative error of the two lateral stresses over all records."""
+    a = dr.AXES[res.axis]
+    lat = [i for i in range(3) if i != a]
+    return float(np.max(np.abs(res.stress[:, lat] - confining)) / confining)
+
+
+# -- exact elastic answers ---------------------------------------------------------------
+
+
+def test_isotropic_compression_gives_p_over_K(elastic):
+    res = dr.isotropic_compression(elastic, P0, n_steps=5)
+    assert res.p[-1] == pytest.approx(P0, rel=1e-12)
+    np.testing.assert_allclose(res.eps_v, res.p / K, rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(res.q, 0.0, atol=1e-6)
+    assert res.n_steps == 5
+
+
+@pytest.mark.parametrize("axis", ["x1", "x2", "x3"])
+def test_drained_triaxial_exact(elastic, axis):
+    res = dr.isotropic_then_drained(elastic, P0, eps_a_max=0.004, d_eps=2e-4, axis=axis)
+    assert res.n_steps == 20
+    np.testing.assert_allclose(res.q[1:], E * res.eps_a[1:], rtol=1e-9)
+    np.testing.assert_allclose(res.eps_v[1:], (1 - 2 * NU) * res.eps_a[1:], rtol=1e-9)
+    assert lateral_error(res, P0) < 1e-6
+    assert np.all(res.iterations[1:] <= 2)  # linear law: Newton is exact in one step
+    # eps_a counted from the start of axial loading: the isotropic stage is in res.preload.
+    assert res.eps_a[0] == 0.0 and res.preload.p[-1] == pytest.approx(P0)
+
+
+def test_axis_choice_permutes_the_answer(elastic):
+    runs = {ax: dr.isotropic_then_drained(elastic, P0, 0.002, 2e-4, axis=ax)
+            for ax in ("x1", "x2", "x3")}
+    for ax, perm in (("x2", [1, 0, 2]), ("x3", [2, 1, 0])):
+        np.testing.assert_allclose(runs[ax].strain[:, :3], runs["x1"].strain[:, perm],
+                                   rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(runs[ax].stress[:, :3], runs["x1"].stress[:, perm],
+                                   rtol=1e-12)
+        np.testing.assert_allclose(runs[ax].q, runs["x1"].q, rtol=1e-12, atol=1e-6)
+
+
+def test_undrained_keeps_volume_and_gives_3G(elastic):
+    iso = dr.isotropic_compression(elastic, P0, 4)
+    res = dr.undrained_triaxial(elastic, iso.state, 0.003, 1e-4, axis="x2",
+                                strain=iso.end_strain)
+    np.testing.assert_allclose(res.eps_v, 0.0, atol=1e-15)
+    np.testing.assert_allclose(res.q[1:], 3 * G * res.eps_a[1:], rtol=1e-9)
+    np.testing.assert_allclose(res.p, P0, rtol=1e-9)
+
+
+def test_oedometric_ratio(elastic):
+    res = dr.oedometric_compression(elastic, None, 0.002, 1e-4, axis="x3")
+    np.testing.assert_allclose(res.strain[:, :2], 0.0, atol=1e-18)
+    ratio = res.stress[1:, 0] / res.stress[1:, 2]
+    np.testing.assert_allclose(ratio, NU / (1 - NU), rtol=1e-10)
+    np.testing.assert_allclose(res.eps_v, res.eps_a, rtol=1e-12)
+
+
+def test_mixed_path_reproduces_drained(elastic):
+    iso = dr.isotropic_compression(elastic, P0, 4)
+    seg = dr.PathSegment("essess", [2e-4, P0, P0, 0.0, 0.0, 0.0], n_steps=10)
+    mixed = dr.mixed_path(elastic, iso.state, [seg], strain=iso.end_strain)
+    drained = dr.drained_triaxial(elastic, iso.state, 2e-3, 2e-4, strain=iso.end_strain)
+    np.testing.assert_allclose(mixed.q, drained.q, rtol=1e-10, atol=1e-6)
+    np.testing.assert_allclose(mixed.eps_v, drained.eps_v, rtol=1e-10, atol=1e-18)
+
+
+def test_mixed_path_shear(elastic):
+    # Simple shear stress path: tau_xy to 10 kPa, all normal strains fixed at zero.
+    seg = dr.PathSegment("eeeees", [0, 0, 0, 0, 0, 10e3], n_steps=5)
+    res = dr.mixed_path(elastic, None, [seg])
+    assert res.stress[-1, 5] == pytest.approx(10e3, rel=1e-10)
+    assert res.strain[-1, 5] == pytest.approx(10e3 / (2 * G), rel=1e-10)  # tensor shear
+
+
+# -- the command line --------------------------------------------------------------------
+
+
+def test_cli_gives_the_python_numbers(elastic, tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "elastic",
+           "--young", str(E), "--poisson", str(NU), "--p0", str(P0), "--n-iso", "20",
+           "--eps-max", "0.003", "--d-eps", "1e-4", "--axis", "x3", "--out", str(out),
+           "--no-png"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    cli = dr.read_csv(out.with_suffix(".csv"))
+    py = dr.isotropic_then_drained(elastic, P0, 0.003, 1e-4, axis="x3", n_iso=20)
+    py.to_csv(tmp_path / "py.csv")
+    ref = dr.read_csv(tmp_path / "py.csv")
+    assert list(cli) == list(ref)
+    for col in ref:
+        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+
+
+def test_cli_bad_input_names_the_value(tmp_path):
+    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "elastic",
+           "--p0", "-5", "--out", str(tmp_path / "x"), "--no-png"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "p0 = -5.0" in proc.stderr
+
+
+def test_cli_writes_png(tmp_path):
+    out = tmp_path / "oed"
+    assert dr.main(["oedometric", "--material", "elastic", "--eps-max", "0.001",
+                    "--d-eps", "1e-4", "--out", str(out)]) == 0
+    assert out.with_suffix(".png").stat().st_size > 1000
+
+
+# -- bad inputs --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda m: dr.isotropic_compression(m, 0.0), "p0 = 0.0"),
+        (lambda m: dr.isotropic_compression(m, -1e3), "p0 = -1000.0"),
+        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, -1e-4), "d_eps = -0.0001"),
+        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, 0.0), "d_eps = 0.0"),
+        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, 1e-4, axis="z"), "axis = 'z'"),
+        (lambda m: dr.drained_triaxial(m, None, 0.01, 3e-3, confining=1e5), "whole number"),
+        (lambda m: dr.drained_triaxial(m, None, 0.01, 1e-3, confining=-1.0), "confining = -1.0"),
+        (lambda m: dr.isotropic_compression(m, 1e5, n_steps=0), "n_steps = 0"),
+        (lambda m: dr.PathSegment("esx", [0] * 6), "control = 'esx'"),
+    ],
+)
+def test_bad_inputs_raise_naming_the_value(elastic, call, message):
+    with pytest.raises(dr.DriverError, match=message.replace("(", r"\(")):
+        call(elastic)
+
+
+# -- cut and retry -----------------------------------------------------------------------
+
+
+class NaNAbove(LinearElastic):
+    """Elastic, but returns NaN stresses for any strain increment above ``limit``.
+
+    Records every state it was asked to start from, so the test can check that
+    no non-converged state was ever committed.
+    """
+
+    def __init__(self, limit):
+        super().__init__(E, NU)
+        self.limit = limit
+        self.started_from: list[np.ndarray] = []
+
+    def update(self, deps, state0, stress, tangent, state1):
+        self.started_from.append(state0.copy())
+        super().update(deps, state0, stress, tangent, state1)
+        if np.max(np.abs(deps)) > self.limit:
+            stress[:] = np.nan
+            state1[:] = np.nan
+
+
+def test_failed_step_is_cut_and_never_committed():
+    mat = NaNAbove(limit=3e-4)
+    iso = dr.isotropic_compression(LinearElastic(E, NU), P0, 4)
+    res = dr.drained_triaxial(mat, iso.state, 0.004, 1e-3, strain=iso.end_strain)
+    assert np.all(res.cuts[1:] >= 2)  # 1e-3 -> 5e-4 -> 2.5e-4 accepted
+    assert all(np.all(np.isfinite(s)) for s in mat.started_from)
+    assert np.all(np.isfinite(res.stress))
+    np.testing.assert_allclose(res.q[1:], E * res.eps_a[1:], rtol=1e-9)
+    np.testing.assert_allclose(res.eps_a, np.arange(5) * 1e-3, rtol=1e-12, atol=1e-18)
+    assert lateral_error(res, P0) < 1e-6
+
+
+def test_minimum_increment_raises_and_keeps_the_state():
+    mat = NaNAbove(limit=1e-12)
+    iso = dr.isotropic_compression(LinearElastic(E, NU), P0, 4)
+    drv = dr.PointDriver(mat, iso.state, dr.DriverOptions(max_cuts=5))
+    before = drv.state.copy()
+    ctrl = dr.component_control([-1e-3, None, None, 0, 0, 0], [0, -P0, -P0, 0, 0, 0])
+    with pytest.raises(dr.ConvergenceError, match="smallest increment"):
+        drv.step(ctrl)
+    np.testing.assert_array_equal(drv.state, before)
+    np.testing.assert_array_equal(drv.strain, np.zeros(6))
+
+
+# -- the event loop ----------------------------------------------------------------------
+
+
+class OneEvent(Material):
+    """Elastic law with one discontinuous event, to exercise the event loop.
+
+    When the axial (xx) compression strain passes ``at``, the step only flags the
+    event (the stiffness of the start of the step is kept, as the 3D-H event mode
+    does); ``commit_events`` then softens the law (E -> E/2) and drops the
+    stress by 20 %, so the lateral stress must be restored at the same axial
+    strain. State: stress (6), strain (6), flagged, committed.
+    """
+
+    state_size = 14
+
+    def __init__(self, at):
+        self.at = at
+        self.stiff = LinearElastic(E, NU).stiffness
+        self.n_commit_calls = 0
+
+    def initial_state(self, n):
+        return np.zeros((n, self.state_size))
+
+    def update(self, deps, state0, stress, tangent, state1):
+        for p in range(deps.shape[0]):
+            c = self.stiff * (0.5 if state0[p, 13] else 1.0)
+            stress[p] = state0[p, :6] + c @ deps[p]
+            state1[p, :6] = stress[p]
+            state1[p, 6:12] = state0[p, 6:12] + deps[p]
+            state1[p, 12] = float(not state0[p, 13] and -state1[p, 6] > self.at)
+            state1[p, 13] = state0[p, 13]
+            if tangent is not None:
+                tangent[p] = c
+
+    def stress_of(self, state):
+        return np.ascontiguousarray(state[:, :6])
+
+    def pending_events(self, state):
+        return state[:, 12].astype(np.int64)
+
+    def commit_events(self, state):
+        self.n_commit_calls += 1
+        n = 0
+        for p in range(state.shape[0]):
+            if state[p, 12]:
+                state[p, 12], state[p, 13] = 0.0, 1.0
+                state[p, :6] *= 0.8
+                n += 1
+        return n
+
+
+def test_event_loop_commits_and_reequilibrates():
+    mat = OneEvent(at=2.05e-3 + 1e-3)  # isotropic strain ~1e-3, then 2.05e-3 axial
+    iso = dr.isotropic_compression(mat, P0, 4)
+    res = dr.drained_triaxial(mat, iso.state, 0.004, 1e-4, strain=iso.end_strain)
+    step = int(np.argmax(res.events))
+    assert res.events.sum() == 1 and res.event_rounds[step] == 1
+    assert mat.n_commit_calls == 1
+    assert lateral_error(res, P0) < 1e-6
+    # The axial strain of the event step is exactly that of the step (rest: zero axial).
+    np.testing.assert_allclose(np.diff(res.eps_a), 1e-4, rtol=1e-9)
+    # After the event the law is softer: q grows by E/2 per unit strain.
+    dq = np.diff(res.q)
+    np.testing.assert_allclose(dq[step + 1:], 0.5 * E * 1e-4, rtol=1e-7)
+    np.testing.assert_allclose(dq[:step - 1], E * 1e-4, rtol=1e-7)
+
+
+# -- the 3D-H law (when the kernel exists) -------------------------------------------------
+
+h3d_available = dr._h3d_modules() is not None
+needs_h3d = pytest.mark.skipif(not h3d_available, reason="h3d_fenicsx.h3d not available yet")
+
+
+@needs_h3d
+def test_h3d_drained_holds_lateral_stress():
+    mat = dr.make_h3d_material()
+    res = dr.isotropic_then_drained(mat, 200e3, 0.02, 1e-4, axis="x3")
+    assert lateral_error(res, 200e3) < 1e-6
+    assert np.all(np.isfinite(res.q))
+    assert res.q.max() > 0.5 * 200e3
+
+
+def _q_over_p_window(res, lo=0.24, hi=0.25):
+    sel = (res.eps_a >= lo - 1e-12) & (res.eps_a <= hi + 1e-12)
+    return float(np.mean(res.q_over_p[sel]))
+
+
+@needs_h3d
+@pytest.mark.slow
+def test_h3d_calibrated_defaults_peak_at_200kPa():
+    mat = dr.make_h3d_material()
+    res = dr.isotropic_then_drained(mat, 200e3, 0.08, 2e-4, axis="x1")
+    eps_peak = res.eps_a[int(np.argmax(res.q))]
+    assert 0.04 <= eps_peak <= 0.06, eps_peak
+
+
+@needs_h3d
+@pytest.mark.slow
+@pytest.mark.parametrize("p0", [100e3, 200e3, 400e3])
+def test_h3d_calibrated_defaults_large_strain_ratio(p0):
+    mat = dr.make_h3d_material()
+    res = dr.isotropic_then_drained(mat, p0, 0.25, 2e-4, axis="x1")
+    assert abs(_q_over_p_window(res) - 1.25) <= 0.08

@@ -1,0 +1,515 @@
+"""The 3D-H kernel: physics and numbers (H3D-NOTES §2-4, §6), never pasted outputs."""
+
+import math
+
+import numpy as np
+import pytest
+
+from h3d_fenicsx import kernel as K
+from h3d_fenicsx.h3d import H3DMaterial
+from h3d_fenicsx.kernel_numpy import numpy_update
+from h3d_fenicsx.material import mandel_from_tensor, tensor_from_mandel
+from h3d_fenicsx.orientations import orientation_set
+from h3d_fenicsx.parameters import default_parameters
+
+PAR = default_parameters()
+P0 = 200e3
+ISO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def material(name="product:8x8x8", params=PAR, **kw):
+    return H3DMaterial(params, orientation_set(name), **kw)
+
+
+def step(mat, s0, de, tangent=False):
+    de = np.ascontiguousarray(np.broadcast_to(de, (s0.shape[0], 6)), dtype=float)
+    st = np.zeros((s0.shape[0], 6))
+    tg = np.zeros((s0.shape[0], 6, 6)) if tangent else None
+    s1 = np.empty_like(s0)
+    mat.update(de, s0, st, tg, s1)
+    return st, tg, s1
+
+
+def preload(mat, p0=P0, n=1):
+    """Isotropic compression from the stress-free state to p0 (Newton on the last step)."""
+    s = mat.initial_state(n)
+    while True:
+        st, _, s1 = step(mat, s, -1e-4 * ISO)
+        if -st[0, 0] > p0:
+            break
+        s = s1
+    x = -1e-4
+    for _ in range(20):
+        st, tg, s1 = step(mat, s, x * ISO, tangent=True)
+        r = -st[0, :3].mean() - p0
+        if abs(r) < 1e-10 * p0:
+            return s1
+        x += r / tg[0, :3, :3].sum() * 3
+    raise AssertionError("isotropic preload did not converge")
+
+
+def shear(ea=-1e-4, lateral=0.45):
+    """A prescribed strain increment: axial compression with lateral expansion."""
+    return np.array([ea, -lateral * ea, -lateral * ea, 0.0, 0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def iso8():
+    mat = material(event_mode=False)
+    return mat, preload(mat)
+
+
+# -- isotropy -------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["product:8x8x8", "turned:8x8x8", "default"])
+def test_isotropic_increment_gives_isotropic_stress(name):
+    mat = material(name)
+    s = mat.initial_state(1)
+    for _ in range(6):
+        st, tg, s = step(mat, s, -2e-4 * ISO, tangent=True)
+        scale = abs(st[0, 0])
+        assert np.ptp(st[0, :3]) < 1e-13 * scale
+        assert np.abs(st[0, 3:]).max() < 1e-13 * scale
+    # the tangent is isotropic too: C = 3K J + 2G (I - J)
+    t = tg[0]
+    lam, mu2 = t[0, 1], t[3, 3]
+    iso = np.zeros((6, 6))
+    iso[:3, :3] = lam
+    iso += np.eye(6) * mu2
+    assert np.abs(t - iso).max() < 1e-12 * np.abs(t).max()
+    assert t[0, 0] - t[0, 1] == pytest.approx(mu2, rel=1e-12)
+    q = mat.quantities(s)
+    assert q["sliding_fraction"][0] == 0.0 and q["buckled_fraction"][0] == 0.0
+    # void ratio (H3D-NOTES §3): e = (1 + e0) J - 1 with J = exp(sum of volumetric increments)
+    assert q["void_ratio"][0] == pytest.approx((1 + PAR.e0) * math.exp(-6 * 6e-4) - 1, rel=1e-14)
+
+
+def test_preload_is_stress_free_start_and_micro_elastic(iso8):
+    mat, s = iso8
+    q = mat.quantities(s)
+    # paper section 4.2 / Fig. 12a: no sliding or buckling at the end of isotropic compression
+    assert q["sliding_fraction"][0] == 0.0 and q["buckled_fraction"][0] == 0.0
+    np.testing.assert_allclose(mat.stress_of(s)[0], -P0 * ISO, atol=1e-9 * P0)
+    # the early contraction is of order p0 / (kn / r_g) (H3D-NOTES §6)
+    ev = q["volumetric_strain"][0]
+    assert -10 * P0 / PAR.kn_over_r_g < ev < -0.1 * P0 / PAR.kn_over_r_g
+    init = mat.initial_state(1)
+    assert np.all(mat.stress_of(init) == 0.0)
+    ms = mat.meso_state(init)
+    assert np.all(ms["d1"] == 2 * PAR.r_g) and np.allclose(ms["alpha_a"], PAR.alpha0)
+
+
+# -- hexagon stiffness ----------------------------------------------------------------
+def _hexagon_forces(d1, s, c, t1):
+    n1 = PAR.kn * (2 * PAR.r_g - d1)
+    return np.array([n1 * c + t1 * s, n1 * s - t1 * c])  # eqs. (9a), (9b)
+
+
+def _fd_hexagon(fun, l1, l2, d1, s, c, t1, h):
+    mu = PAR.tan_phi_g
+    out = np.zeros((2, 2))
+    for j in range(2):
+        fs = []
+        for sign in (1.0, -1.0):
+            dl = np.zeros(2)
+            dl[j] = sign * h
+            r = fun(l1, l2, dl[0], dl[1], d1, s, c, t1, PAR.kn, PAR.kt, mu, 2 * PAR.r_g)
+            fs.append(_hexagon_forces(r[0], r[1], r[2], r[3]))
+            slid = r[4]
+        out[:, j] = (fs[0] - fs[1]) / (2 * h)
+    return out, slid
+
+
+def _hex_values_py(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
+    return K._hex_values(l2, dl1, dl2, d1, s, c, t1, kn, 1.0 / kn, kt, mu, two_r)
+
+
+def _loaded_hexagon(alpha_deg, t_ratio):
+    r, kn = PAR.r_g, PAR.kn
+    d1 = 2 * r * (1 - 2e-4)
+    a = math.radians(alpha_deg)
+    s, c = math.sin(a), math.cos(a)
+    t1 = t_ratio * PAR.tan_phi_g * kn * (2 * r - d1)
+    n1 = kn * (2 * r - d1)
+    n2 = n1 * c + t1 * (1 + s)  # balance (9c) with G2 = T1
+    d2 = 2 * r - n2 / kn
+    return d2 + 2 * d1 * c, 2 * d1 * s, d1, s, c, t1
+
+
+@pytest.mark.parametrize("fun", [K._hex_step, _hex_values_py])
+@pytest.mark.parametrize("alpha, t_ratio", [(48.12, 0.3), (60.0, -0.5), (45.6, 0.0)])
+def test_elastic_hexagon_stiffness_eq_b4(fun, alpha, t_ratio):
+    l1, l2, d1, s, c, t1 = _loaded_hexagon(alpha, t_ratio)
+    kn, kt = PAR.kn, PAR.kt
+    f1a, f2 = _hexagon_forces(d1, s, c, t1)
+    b = kt * d1  # elastic: A = 0, B = kt d1 (eq. A4)
+    det = 2 / kn * (b * s * (s + 1) - f2 * s + kn * d1 * c * c + 2 * kn * d1)  # |D| (App. B)
+    k11 = 2 * (f2 * s - kn * d1 * c * c - kt * d1 * s * s)  # eq. (B4)
+    k12 = (kt * d1 * s - f2) * 3 * c - c * (b * s + b - f2 + 2 * kn * d1 * s)
+    k21 = 2 * (kt - kn) * d1 * s * c - 2 * f1a * s
+    k22 = (f1a - kt * d1 * c) * 3 * c - s * (b * s + b - f2 + 2 * kn * d1 * s)
+    kb4 = np.array([[k11, k12], [k21, k22]]) / det
+    h = 1e-7 * l1  # central differences on tiny increments (1e-3 of the overlap)
+    fd, slid = _fd_hexagon(fun, l1, l2, d1, s, c, t1, h)
+    assert not slid
+    assert np.abs(fd - kb4).max() < 1e-7 * np.abs(kb4).max()
+
+
+def test_plastic_hexagon_stiffness_notes_general_form():
+    # H3D-NOTES §2: in the plastic regime (B4) is wrong; the general form holds
+    l1, l2, d1, s, c, t1 = _loaded_hexagon(50.0, 1.0)  # on the cone, T1 > 0
+    kn, mu = PAR.kn, PAR.tan_phi_g
+    f1a, f2 = _hexagon_forces(d1, s, c, t1)
+    a, b = kn * mu, 0.0  # xi = +1
+    det = 2 / kn * ((b * s + a * d1 * c) * (s + 1) - f2 * s + kn * d1 * c * c + 2 * kn * d1)
+    x = np.array([2 * d1 * c, (b * (1 + s) - f2) / kn + 2 * d1 * s]) / det
+    y = np.array([-2 * s, a * (1 + s) / kn + 3 * c]) / det
+    kgen = np.array([(-kn * c - a * s) * x + (b * s - f2) * y,
+                     (-kn * s + a * c) * x + (f1a - b * c) * y])
+    # increment that keeps it sliding forward: opening the hexagon (dl2 > 0 turns alpha up)
+    h = 1e-7 * l1
+    base = np.array([-h, 3 * h])  # widening the hexagon: stays on the sliding branch
+    out = np.zeros((2, 2))
+    for j in range(2):
+        fs = []
+        for sign in (1.0, -1.0):
+            dl = base.copy()
+            dl[j] += sign * 0.1 * h
+            r = K._hex_step(l1, l2, dl[0], dl[1], d1, s, c, t1, kn, PAR.kt, mu, 2 * PAR.r_g)
+            assert r[4], "expected sliding"
+            fs.append(_hexagon_forces(*r[:4]))
+        out[:, j] = (fs[0] - fs[1]) / (0.2 * h)
+    # and it differs from the elastic closed form (B4): the notes' point
+    assert abs(kgen[1, 1]) < 0.9 * abs(
+        ((f1a - PAR.kt * d1 * c) * 3 * c - s * (PAR.kt * d1 * (s + 1) - f2 + 2 * kn * d1 * s))
+        / (2 / kn * (PAR.kt * d1 * s * (s + 1) - f2 * s + kn * d1 * c * c + 2 * kn * d1)))
+    assert np.abs(out - kgen).max() < 1e-6 * np.abs(kgen).max()
+
+
+# -- invariants along a path with sliding and buckling ---------------------------------
+def _run_path(mat, s, de, nsteps):
+    states = []
+    for _ in range(nsteps):
+        _, _, s = step(mat, s, de)
+        states.append(s)
+    return states
+
+
+def _balance_residual(mat, s):
+    ms = mat.meso_state(s)
+    res = []
+    for n1, n2, t, a, dead in (("n1", "n2", "t1", "alpha_a", "buckled_a"),
+                               ("n3", "n4", "t3", "alpha_b", "buckled_b")):
+        al = np.radians(ms[a])
+        r = ms[n2] - ms[n1] * np.cos(al) - ms[t] * (1 + np.sin(al))
+        res.append(np.abs(r[~ms[dead]]) / (PAR.kn * 2 * PAR.r_g * 1e-3))
+    return max(x.max(initial=0.0) for x in res)
+
+
+@pytest.mark.parametrize("buckling", ["meso", "hexagon"])
+def test_invariants_on_every_meso_structure(buckling):
+    mat = material("turned:6x6x8", PAR.with_overrides(buckling=buckling), event_mode=False,
+                   n_substeps=2)
+    s = preload(mat)
+    rot = mat.orientations.mandel_rotations()
+    m0 = mat.meso_state(s)
+    lfac = np.ones((mat.orientations.size, 3))
+    kn, tr, mu = PAR.kn, 2 * PAR.r_g, PAR.tan_phi_g
+    seen_slide = seen_buckle = 0.0
+    de = shear(-2e-4)
+    buckled_before = np.zeros((1, mat.orientations.size), bool)
+    for sk in _run_path(mat, s, de, 60):
+        ms = mat.meso_state(sk)
+        q = mat.quantities(sk)
+        seen_slide = max(seen_slide, q["sliding_fraction"][0])
+        seen_buckle = max(seen_buckle, q["buckled_fraction"][0])
+        # affine branch vector of the normal projection: l_i *= (1 - e_i / nsub)^nsub
+        e = rot[:, :3, :] @ (-de)
+        lfac *= (1 - e / 2) ** 2
+        ba, bb = ms["buckled_a"][0], ms["buckled_b"][0]
+        live = ~(ba & bb)
+        for i, name in enumerate(("l1", "l2", "l3")):
+            np.testing.assert_allclose(ms[name][0][live], (m0[name][0] * lfac[:, i])[live],
+                                       rtol=1e-12)
+        for (d1, d2, al, l2, n1, n2, t, dead) in (
+                ("d1", "d2", "alpha_a", "l2", "n1", "n2", "t1", ba),
+                ("d3", "d4", "alpha_b", "l3", "n3", "n4", "t3", bb)):
+            ok = ~dead
+            a = np.radians(ms[al][0][ok])
+            # compatibility, eq. (8)
+            np.testing.assert_allclose(ms[d2][0][ok] + 2 * ms[d1][0][ok] * np.cos(a),
+                                       ms["l1"][0][ok], rtol=1e-13)
+            np.testing.assert_allclose(2 * ms[d1][0][ok] * np.sin(a), ms[l2][0][ok], rtol=1e-13)
+            # contact law: N = kn (2 r_g - d) >= 0 on closed contacts, Coulomb cone
+            np.testing.assert_allclose(ms[n1][0][ok], kn * (tr - ms[d1][0][ok]), rtol=1e-12)
+            assert np.all(ms[n1][0][ok] >= -1e-12 * kn * tr)
+            assert np.all(ms[n2][0][ok] >= -1e-12 * kn * tr)
+            assert np.all(np.abs(ms[t][0][ok]) <= mu * ms[n1][0][ok] * (1 + 1e-12) + 1e-15)
+            # a buckled hexagon carries no force
+            assert np.all(ms[n1][0][dead] == 0) and np.all(ms[t][0][dead] == 0)
+        # buckling is irreversible
+        now = ms["buckled_a"] | ms["buckled_b"]
+        assert np.all(now[buckled_before])
+        buckled_before = now
+    assert seen_slide > 0.2 and seen_buckle > 0.2
+
+
+def test_balance_row_drift_shrinks_with_the_increment():
+    # explicit increments drift at first order: the residual of (9c) with G2 = T1 over
+    # the same path halves when the increment halves
+    res = []
+    for nsub in (1, 2, 4):
+        mat = material("turned:4x4x4", event_mode=False, n_substeps=nsub)
+        s = preload(mat)
+        s = _run_path(mat, s, shear(-1e-4, 0.3), 20)[-1]
+        res.append(_balance_residual(mat, s))
+    assert res[0] < 0.05  # small against 1e-3 kn 2 r_g (N is of that order)
+    assert 1.6 < res[0] / res[1] < 2.5 and 1.6 < res[1] / res[2] < 2.5
+
+
+# -- frame invariance, axisymmetry, reversibility --------------------------------------
+def _rotation(seed):
+    q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("name, tol", [("product:8x8x8", 1e-9), ("turned:8x8x8", 1e-9),
+                                       ("product:12x12x12", 1e-12)])
+def test_frame_invariance_elastic(name, tol):
+    mat = material(name)
+    s = preload(mat)
+    q = _rotation(3)
+    de = mandel_from_tensor(tensor_from_mandel(np.array([-2e-6, 1e-6, 0.5e-6, 3e-7, -2e-7, 4e-7])))
+    dq = mandel_from_tensor(q @ tensor_from_mandel(de) @ q.T)
+    sa, sb = s.copy(), s.copy()
+    for _ in range(3):
+        st_a, _, sa = step(mat, sa, de)
+        st_b, _, sb = step(mat, sb, dq)
+    assert mat.quantities(sa)["sliding_fraction"][0] == 0.0  # still elastic
+    rotated = mandel_from_tensor(q @ tensor_from_mandel(st_a[0]) @ q.T)
+    # H3D-NOTES §6: 1e-9 (8^3) and 1e-13 (12^3) relative, while elastic
+    assert np.abs(st_b[0] - rotated).max() < tol * np.abs(st_a[0]).max()
+
+
+def test_axisymmetric_loading_theta_drops_out():
+    mats = [material(n, event_mode=False) for n in ("product:8x8x8", "axisym:8x8",
+                                                     "axisym:8x8+sym", "product:8x8x8+sym")]
+    states = [preload(m) for m in mats]
+    de = shear(-2e-4)
+    sliding = buckled = 0.0
+    for _ in range(40):
+        out = []
+        for i, m in enumerate(mats):
+            st, _, states[i] = step(m, states[i], de)
+            out.append(st[0])
+        for o in out[1:]:
+            np.testing.assert_allclose(o, out[0], rtol=0, atol=1e-9 * np.abs(out[0]).max())
+        q = mats[0].quantities(states[0])
+        sliding = max(sliding, q["sliding_fraction"][0])
+        buckled = max(buckled, q["buckled_fraction"][0])
+        qa = mats[1].quantities(states[1])
+        assert qa["buckled_fraction"][0] == pytest.approx(q["buckled_fraction"][0], abs=1e-12)
+    assert sliding > 0.2 and buckled > 0.2
+    with pytest.raises(ValueError, match="axisymmetric about x1"):
+        step(mats[1], states[1], np.array([-1e-5, 0, 1e-6, 0, 0, 0]))
+
+
+def test_elastic_reversibility_of_small_cycle(iso8):
+    mat, s0 = iso8
+    de = np.array([-1e-6, 0.4e-6, 0.3e-6, 1e-7, 0.0, -2e-7])
+    s = s0
+    for _ in range(5):
+        _, _, s = step(mat, s, de)
+    assert mat.quantities(s)["sliding_fraction"][0] == 0.0
+    for _ in range(5):
+        st, _, s = step(mat, s, -de)
+    # explicit increments: the cycle closes to second order in the increment
+    assert np.abs(st[0] + P0 * ISO).max() < 1e-7 * P0
+    m0, m1 = mat.meso_state(s0), mat.meso_state(s)
+    tr = 2 * PAR.r_g
+    np.testing.assert_allclose(tr - m1["d1"], tr - m0["d1"], rtol=1e-7)  # overlaps
+    np.testing.assert_allclose(tr - m1["d4"], tr - m0["d4"], rtol=1e-7)
+    np.testing.assert_allclose(m1["alpha_a"], m0["alpha_a"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(m1["t1"], m0["t1"], rtol=0, atol=1e-6 * np.abs(m0["n1"]).max())
+    np.testing.assert_allclose(m1["t3"], m0["t3"], rtol=0, atol=1e-6 * np.abs(m0["n1"]).max())
+
+
+# -- tangent ----------------------------------------------------------------------------
+def _fd_tangent(mat, s, de, h):
+    fd = np.zeros((6, 6))
+    for q in range(6):
+        dp, dm = de.copy(), de.copy()
+        dp[q] += h
+        dm[q] -= h
+        fd[:, q] = (step(mat, s, dp)[0][0] - step(mat, s, dm)[0][0]) / (2 * h)
+    return fd
+
+
+@pytest.mark.parametrize("localisation, general", [("normal", False), ("normal", True),
+                                                   ("literal", True)])
+def test_tangent_against_central_differences(localisation, general):
+    # step size h = 1e-8 on each Mandel component of deps; error in the max norm
+    # relative to max |C|
+    par = PAR.with_overrides(localisation=localisation)
+    mat = material("turned:6x6x8", par, event_mode=True, n_substeps=3)
+    mat._general_kernel = general
+    s = preload(mat)
+    de = np.array([-3e-6, 1e-6, 1.5e-6, 5e-7, -3e-7, 2e-7])
+    st, tg, _ = step(mat, s, de, tangent=True)
+    fd = _fd_tangent(mat, s, de, 1e-8)
+    assert np.abs(tg[0] - fd).max() < 1e-5 * np.abs(tg[0]).max()
+    # a state with > 20 % sliding (events flagged, buckled set frozen)
+    for _ in range(40):
+        _, _, s = step(mat, s, shear(-2e-4, 0.3))
+        mat.commit_events(s)
+        q = mat.quantities(s)
+        if q["sliding_fraction"][0] > 0.25 and q["buckled_fraction"][0] > 0.0:
+            break
+    de = shear(-2e-4, 0.3) + np.array([0, 0, 0, 1e-6, 0, -2e-6])
+    st, tg, s1 = step(mat, s, de, tangent=True)
+    assert mat.quantities(s1)["sliding_fraction"][0] > 0.2
+    assert mat.quantities(s1)["buckled_fraction"][0] > 0.0
+    fd = _fd_tangent(mat, s, de, 1e-8)
+    assert np.abs(tg[0] - fd).max() < 1e-5 * np.abs(tg[0]).max()
+
+
+def test_fast_and_general_kernels_agree():
+    mats = [material("turned:6x6x8", event_mode=False, n_substeps=3) for _ in range(2)]
+    mats[1]._general_kernel = True
+    s = [preload(m, n=2) for m in mats]
+    de = np.array([shear(-2e-4), [-2e-4, 1e-4, 0.5e-4, 3e-5, -2e-5, 1e-5]])
+    for _ in range(15):
+        out = [step(m, x, de, tangent=True) for m, x in zip(mats, s, strict=True)]
+        s = [o[2] for o in out]
+        np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-12 * P0)
+        np.testing.assert_allclose(out[0][1], out[1][1], rtol=0,
+                                   atol=1e-12 * np.abs(out[0][1]).max())
+        np.testing.assert_array_equal(s[0][:, K.NX + K.ST::K.NF], s[1][:, K.NX + K.ST::K.NF])
+
+
+# -- buckling, events ------------------------------------------------------------------
+def test_numpy_reference_and_no_force_when_buckled():
+    mat = material("turned:6x6x8", event_mode=False, n_substeps=2)
+    s = preload(mat)
+    p = PAR
+    args = (mat.orientations.mandel_rotations(), mat.orientations.weights, p.kn, p.kt,
+            p.tan_phi_g, 2 * p.r_g, p.meso_volume0)
+    sn = s[0].copy()
+    for _ in range(40):
+        st, _, s = step(mat, s, shear(-2e-4))
+        stn, sn = numpy_update(shear(-2e-4), sn, *args, nsub=2, event_mode=False)
+        np.testing.assert_allclose(stn, st[0], rtol=0, atol=1e-10 * P0)
+        np.testing.assert_array_equal(sn[K.NX + K.ST::K.NF], s[0, K.NX + K.ST::K.NF])
+    assert mat.quantities(s)["buckled_fraction"][0] > 0.3
+    # the stress is the Love-Weber average (16)-(17) of the non-buckled meso-structures only
+    ms = mat.meso_state(s)
+    loc = np.zeros((mat.orientations.size, 3))
+    for n1, n2, t, d1, d2, al, i in (("n1", "n2", "t1", "d1", "d2", "alpha_a", 1),
+                                     ("n3", "n4", "t3", "d3", "d4", "alpha_b", 2)):
+        a = np.radians(ms[al][0])
+        f = 4 * ms[d1][0] * (ms[n1][0] * np.cos(a) + ms[t][0] * np.sin(a))
+        loc[:, 0] += f * np.cos(a) + 2 * ms[n2][0] * ms[d2][0]
+        loc[:, i] = 4 * ms[d1][0] * (ms[n1][0] * np.sin(a) - ms[t][0] * np.cos(a)) * np.sin(a)
+    r = mat.orientations.rotations
+    sig = np.einsum("k,ki,kia,kib->ab", mat.orientations.weights, loc, r, r)
+    vm = p.meso_volume0 * np.exp(-s[0, 0])
+    np.testing.assert_allclose(-mandel_from_tensor(sig) / vm, mat.stress_of(s)[0], atol=1e-9 * P0)
+
+
+def test_event_mode_symmetric_copies_commit_together():
+    # full 8x8x8 product grid, loading axisymmetric about x1: the 8 theta copies of each
+    # (phi, psi) are exact symmetric images, and so are the 8 meso-structure copies
+    mat = material("product:8x8x8", event_mode=True)
+    s = preload(mat)
+    commits = 0
+    stress_prev = mat.stress_of(s)[0]
+    for _ in range(30):
+        st, _, s1 = step(mat, s, shear(-2e-4))
+        # frozen buckled set: the update buckles nothing, only flags
+        np.testing.assert_array_equal(mat.meso_state(s1)["buckled_a"],
+                                      mat.meso_state(s)["buckled_a"])
+        np.testing.assert_allclose(mat.stress_of(s1)[0], st[0], atol=1e-9 * P0)
+        s = s1
+        pending = int(mat.pending_events(s)[0])
+        n = mat.commit_events(s)
+        assert n == pending
+        assert mat.pending_events(s)[0] == 0
+        before = s.copy()
+        assert mat.commit_events(s) == 0  # idempotent
+        np.testing.assert_array_equal(s, before)
+        commits += n > 0
+        b = mat.meso_state(s)["buckled_a"][0].reshape(8, 8, 8)  # [phi, theta, psi]
+        assert np.all(b == b[:, :1, :]), "theta copies must buckle in the same commit"
+        # the meso-structure group: psi -> psi + pi/2 (quarter turn about n) on 8 psi nodes
+        assert np.all(b == np.roll(b, 2, axis=2)) and np.all(b == b[::-1][:, :, ::-1][:, :, [
+            3, 2, 1, 0, 7, 6, 5, 4]])
+        stress_prev = mat.stress_of(s)[0]
+    assert commits >= 2
+    assert mat.quantities(s)["buckled_fraction"][0] > 0.2
+    assert np.all(np.isfinite(stress_prev))
+
+
+def test_event_and_immediate_modes_agree_on_the_buckled_set_and_stay_irreversible():
+    ev, im = material("turned:6x6x8"), material("turned:6x6x8", event_mode=False)
+    se, si = preload(ev), preload(im)
+    for _ in range(20):
+        _, _, se = step(ev, se, shear(-1e-4))
+        ev.commit_events(se)
+        _, _, si = step(im, si, shear(-1e-4))
+        be, bi = ev.meso_state(se)["buckled_a"], im.meso_state(si)["buckled_a"]
+        # an immediate buckle happens at a sub-step, an event at the end of the step: the
+        # same meso-structures are lost by the end of each step
+        np.testing.assert_array_equal(be, bi)
+    # going back does not revive anything
+    nb = be.sum()
+    for _ in range(10):
+        _, _, se = step(ev, se, -shear(-1e-4))
+        ev.commit_events(se)
+    assert ev.meso_state(se)["buckled_a"].sum() >= nb
+
+
+# -- interface --------------------------------------------------------------------------
+def test_interface_contract():
+    mat = material("product:4x4x4")
+    assert mat.state_size == K.NX + K.NF * 64 and K.NF <= 14
+    s0 = mat.initial_state(3)
+    keep = s0.copy()
+    de = np.tile(-1e-4 * ISO, (3, 1))
+    stress, tangent, s1 = np.zeros((3, 6)), np.zeros((3, 6, 6)), np.zeros_like(s0)
+    mat.update(de, s0, stress, tangent, s1)
+    np.testing.assert_array_equal(s0, keep)  # state0 never written
+    assert np.all(stress[:, 0] < 0)  # compression: negative stress (tension positive)
+    np.testing.assert_allclose(s1[:, 1:7], de)  # strain = sum of increments
+    with pytest.raises(ValueError, match="shape"):
+        mat.update(de[:2], s0, stress, tangent, s1)
+    with pytest.raises(ValueError, match="state1"):
+        mat.update(de, s0, stress, None, s0)
+    with pytest.raises(TypeError):
+        mat.update(de.astype(np.float32), s0, stress, None, s1)
+    mat.n_substeps = 0
+    with pytest.raises(ValueError, match="n_substeps"):
+        mat.update(de, s0, stress, None, s1)
+    assert set(mat.quantities(s1)) == set(mat.quantity_names)
+    d = mat.describe()
+    assert d["material"] == "h3d" and d["n_orientations"] == 64 and d["e0"] == PAR.e0
+    with pytest.raises(ValueError, match="normal"):
+        H3DMaterial(PAR.with_overrides(localisation="literal"), orientation_set("default"))
+
+
+@pytest.mark.parametrize("buckling", ["meso", "hexagon"])
+def test_symmetry_reduced_set_gives_the_full_response(buckling):
+    # general (non-axisymmetric) loading, through sliding and buckling: one representative
+    # per class of the group of 8 (incl. the A/B swap) answers for the whole class
+    par = PAR.with_overrides(buckling=buckling)
+    full, red = (material(n, par, event_mode=False) for n in ("turned:6x6x8", "turned:6x6x8+sym"))
+    assert red.orientations.size * 8 == full.orientations.size
+    sf, sr = preload(full), preload(red)
+    de = np.array([-2e-4, 1e-4, 0.4e-4, 3e-5, -2e-5, 4e-5])
+    for _ in range(30):
+        a, ta, sf = step(full, sf, de, tangent=True)
+        b, tb, sr = step(red, sr, de, tangent=True)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-9 * np.abs(a).max())
+        np.testing.assert_allclose(tb, ta, rtol=0, atol=1e-9 * np.abs(ta).max())
+    qf, qr = full.quantities(sf), red.quantities(sr)
+    assert qf["buckled_fraction"][0] > 0.2 and qf["sliding_fraction"][0] > 0.1
+    for key in ("buckled_fraction", "sliding_fraction", "mean_alpha_a", "mean_alpha_b"):
+        assert qr[key][0] == pytest.approx(qf[key][0], abs=1e-9)
