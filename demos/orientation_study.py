@@ -56,26 +56,27 @@ TARGET_DROP = 0.01   # largest one-step drop of q, fraction of the peak
 # of the exact 8-element symmetry group (normal projection): same answer, 8x cheaper.
 CANDIDATES = [
     "product:8x8x8",          # the paper-style grid (512 entries, no reduction)
-    "product:8x8x8+sym",
-    "product:12x12x12+sym",
     "product:16x16x16+sym",
     "product:24x24x24+sym",
     "turned:8x8x8+sym",
     "turned:12x12x12+sym",
-    "turned:16x16x16+sym",
+    "turned:16x16x16+sym",    # the kernel's initial default
     "turned:20x20x20+sym",
     "turned:24x24x24+sym",
+    "turned:32x32x32+sym",
+    "turned:40x40x40+sym",
 ]
-REFERENCE = "turned:40x40x40+sym"    # 8000 entries
+REFERENCE = "turned:48x48x48+sym"    # 13824 entries (110592 orientations)
 QUICK = (["product:8x8x8+sym", "turned:8x8x8+sym", "turned:12x12x12+sym"],
          "turned:16x16x16+sym")
 
 
-def run(orientations: str, axis: str, d_eps: float, progress: int | None = None):
+def run(orientations: str, axis: str, d_eps: float, n_substeps: int = 1,
+        progress: int | None = None):
     """Isotropic compression to P0 then drained triaxial to EPS_MAX; returns results."""
     params = default_parameters().with_overrides(orientations=orientations)
     material = drivers.make_h3d_material(params)
-    opt = drivers.DriverOptions(progress_every=progress)
+    opt = drivers.DriverOptions(progress_every=progress, n_substeps=n_substeps)
     t0 = time.perf_counter()
     res = drivers.isotropic_then_drained(material, P0, EPS_MAX, d_eps, axis=axis, options=opt)
     res.meta["wall"] = time.perf_counter() - t0
@@ -83,14 +84,23 @@ def run(orientations: str, axis: str, d_eps: float, progress: int | None = None)
 
 
 def compare(res, ref) -> dict:
-    """Error measures of ``res`` against ``ref`` (on the coarser of the two grids)."""
+    """Error measures of ``res`` against ``ref`` (on the coarser of the two grids).
+
+    ``err_q`` is over the whole curve; ``err_q_5`` / ``err_q_10`` only up to 5 % / 10 %
+    axial strain (the large-strain part converges much more slowly, see the report).
+    """
     q_ref = np.interp(res.eps_a, ref.eps_a, ref.q)
     ev_ref = np.interp(res.eps_a, ref.eps_a, ref.eps_v)
     peak_ref = float(ref.q.max())
+    dq = np.abs(res.q - q_ref) / peak_ref
+    sel = res.eps_a >= 0.24 - 1e-12
     return {
-        "err_q": float(np.max(np.abs(res.q - q_ref)) / peak_ref),
+        "err_q": float(np.max(dq)),
+        "err_q_5": float(np.max(dq[res.eps_a <= 0.05 + 1e-12])),
+        "err_q_10": float(np.max(dq[res.eps_a <= 0.10 + 1e-12])),
         "err_ev": float(np.max(np.abs(res.eps_v - ev_ref))),
         "drop": largest_drop(res),
+        "q_over_p_24_25": float(np.mean(res.q_over_p[sel])),
     }
 
 
@@ -115,13 +125,17 @@ def main(argv=None) -> int:
     refs = {}
     for axis in axes:
         refs[axis] = run(reference, axis, args.d_eps)
-        print(f"reference {reference} axis {axis}: peak q {refs[axis].q.max() / 1e3:.1f} kPa "
-              f"({refs[axis].meta['wall']:.0f} s)", flush=True)
+        r = refs[axis]
+        print(f"reference {reference} axis {axis}: peak q {r.q.max() / 1e3:.1f} kPa at "
+              f"{100 * r.eps_a[np.argmax(r.q)]:.2f} %, q/p(24-25 %) "
+              f"{np.mean(r.q_over_p[r.eps_a >= 0.24 - 1e-12]):.3f} ({r.meta['wall']:.0f} s)",
+              flush=True)
+        r.to_csv(REPORT / f"orientation_reference_{axis}.csv")
 
     # 2. The candidates.
     rows, curves = [], {}
-    print(f"\n{'set':24s} {'n':>5s} {'axis':>4s} {'err_q %':>8s} {'err_ev %':>9s} "
-          f"{'drop %':>7s} {'events':>7s} {'time s':>7s}")
+    print(f"\n{'set':24s} {'n':>5s} {'axis':>4s} {'err_q %':>8s} {'<=5%':>6s} {'<=10%':>6s} "
+          f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 25':>7s} {'events':>7s} {'time s':>7s}")
     for name in candidates:
         n = orientation_set(name).size
         for axis in axes:
@@ -131,8 +145,9 @@ def main(argv=None) -> int:
             rows.append({"set": name, "n": n, "axis": axis, **m,
                          "events": int(res.events.sum()), "time_s": res.meta["wall"]})
             print(f"{name:24s} {n:5d} {axis:>4s} {100 * m['err_q']:8.2f} "
-                  f"{100 * m['err_ev']:9.3f} {100 * m['drop']:7.2f} {rows[-1]['events']:7d} "
-                  f"{res.meta['wall']:7.1f}", flush=True)
+                  f"{100 * m['err_q_5']:6.2f} {100 * m['err_q_10']:6.2f} "
+                  f"{100 * m['err_ev']:9.3f} {100 * m['drop']:7.2f} {m['q_over_p_24_25']:7.3f} "
+                  f"{rows[-1]['events']:7d} {res.meta['wall']:7.1f}", flush=True)
     _write_csv(REPORT / "orientation_study.csv", rows)
 
     # 3. Pick: the cheapest set meeting both targets for both axes.
@@ -141,7 +156,17 @@ def main(argv=None) -> int:
         good = r["err_q"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
         ok[r["set"]] = ok.get(r["set"], True) and good
     passing = sorted((orientation_set(s).size, s) for s, g in ok.items() if g)
-    chosen = args.chosen or (passing[0][1] if passing else reference)
+    # Fallback if none passes over the whole curve: the cheapest set that passes the
+    # drop criterion and the q criterion up to 10 % axial strain.
+    ok10 = {}
+    for r in rows:
+        good = r["err_q_10"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
+        ok10[r["set"]] = ok10.get(r["set"], True) and good
+    passing10 = sorted((orientation_set(s).size, s) for s, g in ok10.items() if g)
+    print(f"sets meeting them up to 10 % axial strain: "
+          f"{', '.join(s for _, s in passing10) or 'none'}")
+    chosen = args.chosen or (passing[0][1] if passing else
+                             passing10[0][1] if passing10 else "default")
     print(f"\nsets meeting err_q < {100 * TARGET_ERR_Q:g} % and drop < {100 * TARGET_DROP:g} % "
           f"on both axes: {', '.join(s for _, s in passing) or 'none'}")
     print(f"chosen default set: {chosen} ({orientation_set(chosen).size} entries)")
@@ -150,27 +175,28 @@ def main(argv=None) -> int:
     # 4. Step-size study with the chosen set (both axes), against its own 1e-5 run and
     #    against the fine reference set.
     if not args.skip_steps:
-        steps = [1e-3, 5e-4, 2e-4, 1e-4, 5e-5] if args.quick else \
-            [1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5]
+        # (axial increment, kernel sub-steps per increment); the last one is the finest.
+        configs = [(1e-3, 1), (5e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 2), (1e-4, 4),
+                   (5e-5, 1), (2e-5, 1), (1e-5, 1)]
+        if args.quick:
+            configs = [(1e-3, 1), (2e-4, 1), (1e-4, 1), (1e-4, 4), (5e-5, 1)]
         srows, scurves = [], {}
-        print(f"\nstep study, set {chosen}\n{'d_eps':>8s} {'axis':>4s} {'err_q %':>8s} "
-              f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 24-25%':>10s} {'vs fine %':>9s} "
-              f"{'time s':>7s}")
+        print(f"\nstep study, set {chosen} (errors against its finest run)\n"
+              f"{'d_eps':>8s} {'nsub':>4s} {'axis':>4s} {'err_q %':>8s} {'<=10%':>6s} "
+              f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 24-25%':>10s} {'time s':>7s}")
         for axis in axes:
-            for d in steps:
-                scurves[d, axis] = run(chosen, axis, d)
-            finest = scurves[steps[-1], axis]
-            for d in steps:
-                res = scurves[d, axis]
+            for d, ns in configs:
+                scurves[d, ns, axis] = run(chosen, axis, d, ns)
+            finest = scurves[(*configs[-1], axis)]
+            for d, ns in configs:
+                res = scurves[d, ns, axis]
                 m = compare(res, finest)
-                vs_fine = compare(res, refs[axis])["err_q"] if d >= args.d_eps else np.nan
-                sel = res.eps_a >= 0.24 - 1e-12
-                srows.append({"d_eps": d, "axis": axis, **m,
-                              "q_over_p_24_25": float(np.mean(res.q_over_p[sel])),
-                              "err_q_vs_fine_set": vs_fine, "time_s": res.meta["wall"]})
-                print(f"{d:8.0e} {axis:>4s} {100 * m['err_q']:8.2f} {100 * m['err_ev']:9.3f} "
-                      f"{100 * m['drop']:7.2f} {srows[-1]['q_over_p_24_25']:10.4f} "
-                      f"{100 * vs_fine:9.2f} {res.meta['wall']:7.1f}", flush=True)
+                srows.append({"d_eps": d, "n_substeps": ns, "axis": axis, **m,
+                              "time_s": res.meta["wall"]})
+                print(f"{d:8.0e} {ns:4d} {axis:>4s} {100 * m['err_q']:8.2f} "
+                      f"{100 * m['err_q_10']:6.2f} {100 * m['err_ev']:9.3f} "
+                      f"{100 * m['drop']:7.2f} {m['q_over_p_24_25']:10.4f} "
+                      f"{res.meta['wall']:7.1f}", flush=True)
         _write_csv(REPORT / "step_study.csv", srows)
         _plot_steps(srows, scurves, chosen, REPORT / "step_study.png")
     return 0
@@ -222,16 +248,22 @@ def _plot_sets(rows, curves, refs, path: Path) -> None:
 def _plot_steps(srows, scurves, chosen, path: Path) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     for axis, mk in (("x1", "o"), ("x3", "s")):
-        sel = [r for r in srows if r["axis"] == axis]
-        ax[0].loglog([r["d_eps"] for r in sel[:-1]], [100 * r["err_q"] for r in sel[:-1]],
-                     marker=mk, label=f"axis {axis}")
+        sel = [r for r in srows if r["axis"] == axis and r["n_substeps"] == 1][:-1]
+        # effective integration increment = d_eps / n_substeps
+        ax[0].loglog([r["d_eps"] for r in sel], [100 * r["err_q"] for r in sel],
+                     marker=mk, label=f"axis {axis}, 1 sub-step")
+        sub = [r for r in srows if r["axis"] == axis and r["n_substeps"] > 1]
+        ax[0].loglog([r["d_eps"] / r["n_substeps"] for r in sub],
+                     [100 * r["err_q"] for r in sub], mk, mfc="none",
+                     label=f"axis {axis}, 1e-4 with sub-steps (at d_eps/nsub)")
     ax[0].axhline(100 * TARGET_ERR_Q, color="k", lw=0.8)
-    ax[0].set(xlabel="axial strain increment", ylabel="max |q - q(finest)| / peak (%)",
+    ax[0].set(xlabel="axial strain increment (per sub-step)",
+              ylabel="max |q - q(finest)| / peak (%)",
               title=chosen)
     ax[0].legend()
-    for (d, axis), res in scurves.items():
+    for (d, ns, axis), res in scurves.items():
         if axis == "x1":
-            ax[1].plot(100 * res.eps_a, res.q_over_p, lw=0.9, label=f"{d:.0e}")
+            ax[1].plot(100 * res.eps_a, res.q_over_p, lw=0.9, label=f"{d:.0e} x{ns}")
     ax[1].set(xlabel="axial strain (%)", ylabel="q/p", title="axis x1")
     ax[1].legend(fontsize=8)
     for a in ax:

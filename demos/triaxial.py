@@ -1,24 +1,33 @@
-"""Drained triaxial compression of a cylindrical specimen, by finite elements.
+"""Drained triaxial compression of a cylindrical specimen with the 3D-H law.
 
 Run it (inside the image, from the project folder)::
 
-    mpirun -n 2 python demos/triaxial.py                 # defaults
-    python demos/triaxial.py --help                      # every option
+    mpirun -n 2 python demos/triaxial.py            # the default test (a few minutes)
+    mpirun -n 2 python demos/triaxial.py --quick    # a one-minute version
+    python demos/triaxial.py --help                 # every option
 
 What it does, from top to bottom:
 
-1. reads the options and checks them (bad values stop here, before any mesh
-   is read);
-2. builds the material at every quadrature point;
-3. isotropic compression to the confining pressure, then axial compression by
-   a prescribed displacement of the top platen, the lateral pressure held;
+1. reads the options and checks them: a bad value (a parameter out of range,
+   an unknown orientation set, a confining pressure <= 0, a missing mesh)
+   stops here with a message naming it, before any mesh is read;
+2. builds the 3D-H material (``--material elastic`` for the reference law) and,
+   at one material point, compresses it isotropically to the confining
+   pressure (paper section 4.2); that state is copied to every quadrature
+   point of the specimen;
+3. compresses the specimen axially by displacing the top platen, with the
+   lateral pressure held (drained), in load steps that are cut back and
+   retried when Newton fails and grown again after easy steps; buckling events
+   of the meso-structures are committed and re-equilibrated inside each step;
 4. writes, in the results folder: ``history.csv`` (one row per load step),
    ``history.png`` (q, eps_v and q/p against eps_a), ``fields.xdmf/.h5``
-   (displacement, stress and per-point quantities as cell averages, every
-   ``--write-every`` steps; open in ParaView) and ``run.json`` (the options,
-   the parameters, the mesh checksum and the versions).
+   (displacement, stress and the per-point quantities -- void ratio, buckled
+   and sliding fractions, mean opening angles -- as cell averages, every
+   ``--write-every`` steps; open in ParaView) and ``run.json`` (options,
+   parameters, mesh checksum, versions).
 
-Signs in the outputs follow soil mechanics: compression positive.
+Signs in the outputs follow soil mechanics: compression positive. A run that
+collapses exits with status 1 and keeps what it wrote.
 """
 
 import argparse
@@ -28,37 +37,82 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from h3d_fenicsx import parameters as h3d_parameters
 from h3d_fenicsx.elastic import LinearElastic
 from h3d_fenicsx.output import rank0_print
 from h3d_fenicsx.solver import StepFailure
 from h3d_fenicsx.triaxial import TriaxialSettings, run_triaxial
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_MESH = HERE.parent / "meshes" / "cylinder_n3.msh"
+MESHES = HERE.parent / "meshes"
+
+#: The default run and the --quick one (mesh, displacement degree, orientation
+#: set, axial strain increment in %, final strain in %).
+DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, orientations="default",
+                step=0.02, final_strain=25.0)
+QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:8x8x8+sym",
+             step=0.1, final_strain=10.0)
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        description="Drained triaxial compression test by finite elements.",
+        description="Drained triaxial compression test by finite elements (3D-H law).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--material", choices=["elastic"], default="elastic",
+    parser.add_argument("--material", choices=["h3d", "elastic"], default="h3d",
                         help="constitutive law at the quadrature points")
-    parser.add_argument("--mesh", type=Path, default=DEFAULT_MESH, help="specimen mesh (.msh)")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"a one-minute run: {QUICK} unless given explicitly")
+    parser.add_argument("--mesh", type=Path, default=None,
+                        help=f"specimen mesh (.msh) [default: {DEFAULTS['mesh'].name}]")
     parser.add_argument("--p0", type=float, default=200.0, help="confining pressure (kPa)")
-    parser.add_argument("--final-strain", type=float, default=5.0,
-                        help="final axial strain (%%)")
-    parser.add_argument("--step", type=float, default=0.5, help="axial strain increment (%%)")
+    parser.add_argument("--final-strain", type=float, default=None,
+                        help=f"final axial strain (%%) [default: {DEFAULTS['final_strain']}]")
+    parser.add_argument("--step", type=float, default=None,
+                        help=f"axial strain increment (%%) [default: {DEFAULTS['step']}]")
+    parser.add_argument("--max-step", type=float, default=None,
+                        help="largest axial strain increment (%%) [default: --step]")
     parser.add_argument("--min-step", type=float, default=1e-4,
                         help="smallest axial strain increment before giving up (%%)")
     parser.add_argument("--platens", choices=["smooth", "rough"], default="smooth")
-    parser.add_argument("--degree", type=int, default=2, help="displacement degree")
-    parser.add_argument("--write-every", type=int, default=5, help="fields every N steps")
+    parser.add_argument("--degree", type=int, default=None,
+                        help=f"displacement degree [default: {DEFAULTS['degree']}]")
+    parser.add_argument("--substeps", type=int, default=1,
+                        help="explicit sub-steps of the 3D-H law per load step")
+    parser.add_argument("--write-every", type=int, default=25, help="fields every N steps")
     parser.add_argument("--output", type=Path, default=Path("results"), help="results folder")
-    elastic = parser.add_argument_group("linear elastic law")
+    h3d_parameters.add_arguments(parser)
+    elastic = parser.add_argument_group("linear elastic law (--material elastic)")
     elastic.add_argument("--young", type=float, default=50.0, help="Young's modulus E (MPa)")
     elastic.add_argument("--poisson", type=float, default=0.3, help="Poisson's ratio")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    preset = QUICK if args.quick else DEFAULTS
+    for key in ("mesh", "degree", "step", "final_strain"):
+        if getattr(args, key) is None:
+            setattr(args, key, preset[key])
+    if args.h3d_orientations is None:
+        args.h3d_orientations = preset["orientations"]
+    return args
+
+
+def build_material(args, log):
+    """The law, and (3D-H) its state after isotropic compression to p0."""
+    if args.material == "elastic":
+        return LinearElastic(args.young * 1e6, args.poisson), None
+    from h3d_fenicsx.drivers import isotropic_compression
+    from h3d_fenicsx.h3d import H3DMaterial
+
+    params = h3d_parameters.from_args(args)
+    if not (isinstance(args.substeps, int) and args.substeps >= 1):
+        raise ValueError(f"--substeps {args.substeps} is not allowed: it must be >= 1")
+    material = H3DMaterial(params, n_substeps=args.substeps)
+    if not args.p0 > 0:  # checked again by the settings; before the preload here
+        raise ValueError(f"confining pressure p0 = {args.p0 * 1e3!r} Pa must be > 0")
+    t0 = time.perf_counter()
+    preload = isotropic_compression(material, args.p0 * 1e3, n_steps=20)
+    log(f"isotropic compression at the material point to {args.p0} kPa: "
+        f"e = {preload.e[-1]:.4f}, {time.perf_counter() - t0:.1f} s")
+    return material, preload.state
 
 
 def main(argv=None) -> int:
@@ -72,35 +126,44 @@ def main(argv=None) -> int:
         confining_pressure=args.p0 * 1e3,
         final_axial_strain=args.final_strain / 100,
         axial_step=args.step / 100,
+        max_axial_step=None if args.max_step is None else args.max_step / 100,
         min_axial_step=args.min_step / 100,
         platens=args.platens,
         degree=args.degree,
+        quadrature_degree=max(1, 2 * (args.degree - 1)),
         write_every=args.write_every,
         output=args.output,
     )
     try:
         settings.validate()
-        # 2. The material.
-        material = LinearElastic(args.young * 1e6, args.poisson)
+        # 2. The material (and its preloaded state).
+        material, initial_state = build_material(args, log)
     except (ValueError, FileNotFoundError) as exc:
         log(f"error: {exc}")
         return 2
 
     # 3. The test.
     t0 = time.perf_counter()
-    log(f"drained triaxial test: {material.describe()}, p0 = {args.p0} kPa, "
-        f"to {args.final_strain} % axial strain, {args.platens} platens")
+    log(f"drained triaxial test: p0 = {args.p0} kPa, to {args.final_strain} % axial strain, "
+        f"increment {args.step} %, {args.platens} platens, {comm.size} MPI rank(s)")
+    log(f"material: {material.describe()}")
     try:
-        history, specimen, stepper = run_triaxial(comm, settings, material, log=log)
+        history, specimen, stepper = run_triaxial(
+            comm, settings, material, initial_state=initial_state, log=log,
+            metadata={"command_line": sys.argv},
+        )
     except StepFailure as exc:
         log(f"error: the run collapsed: {exc}\n"
             f"the results up to the last converged step are in {settings.output}/")
         return 1
 
-    # 4. Summary.
-    timers = ", ".join(f"{k} {v:.1f} s" for k, v in specimen.timers.items())
-    log(f"done in {time.perf_counter() - t0:.1f} s ({len(history['step']) - 1} steps, "
-        f"{stepper.n_failures} cut-backs); {timers}")
+    # 4. Summary: where the time went.
+    total = time.perf_counter() - t0
+    t = specimen.timers
+    log(f"done in {total:.1f} s: {len(history['step']) - 1} steps, {stepper.n_failures} cut-backs, "
+        f"{int(history['events'].sum())} buckling events committed")
+    log("time (rank 0): " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items())
+        + " (the event loop includes its own constitutive updates, assembly and solves)")
     log(f"results in {settings.output}/: history.csv, history.png, fields.xdmf, run.json")
     return 0
 

@@ -19,15 +19,19 @@ are restored to the last converged state and the step is retried smaller.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import ufl
 from dolfinx import fem
-from dolfinx.fem.petsc import NonlinearProblem, assemble_jacobian
-from dolfinx_external_operator.petsc import assemble_residual_with_callback
+from dolfinx.fem.petsc import (
+    NonlinearProblem,
+    apply_lifting,
+    assemble_jacobian,
+    assemble_vector,
+    set_bc,
+)
 from petsc4py import PETSc
 
 from h3d_fenicsx.operator import MaterialOperator, mandel_strain
@@ -141,18 +145,13 @@ class StepSolver:
             f_form, du, bcs=list(bcs), J=j_form, petsc_options_prefix=prefix, petsc_options=options
         )
         snes = self.problem.solver
-        snes.setFunction(
-            functools.partial(
-                assemble_residual_with_callback,
-                self.problem.u,
-                self.problem.F,
-                self.problem.J,
-                list(bcs),
-                self._timed_update,
-                [],
-            ),
-            self.problem.b,
-        )
+        self.bcs = list(bcs)
+        snes.setFunction(self._residual, self.problem.b)
+        #: Out-of-balance continuation: ``(vector, scale)`` added to the
+        #: residual, or None (see :meth:`LoadStepper` re-equilibration).
+        self.offset: tuple[PETSc.Vec, float] | None = None
+        self._zero = self.problem.x.duplicate()
+        self._out_of_balance = self.problem.b.duplicate()
         jacobian_kwargs = {
             "u": self.problem.u,
             "jacobian": self.problem.J,
@@ -176,6 +175,40 @@ class StepSolver:
             return out
 
         return wrapped
+
+    def _residual(self, snes, x, b) -> None:
+        """Residual at ``x`` with the material updated first (cf.
+        ``dolfinx_external_operator.petsc.assemble_residual_with_callback``),
+        plus the optional scaled out-of-balance vector."""
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(self.du.x.petsc_vec)
+        self.du.x.scatter_forward()
+        self._timed_update()
+        t0 = time.perf_counter()
+        with b.localForm() as b_local:
+            b_local.set(0.0)
+        assemble_vector(b, self.problem.F)
+        apply_lifting(b, [self.problem.J], [self.bcs], [x], -1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.offset is not None and self.offset[1] != 0.0:
+            b.axpy(self.offset[1], self.offset[0])
+        set_bc(b, self.bcs, x, -1.0)
+        self.timers.add("assembly", time.perf_counter() - t0)
+
+    def out_of_balance(self) -> PETSc.Vec:
+        """The residual of the committed state (``du = 0``, current loads).
+
+        Returns one work vector, overwritten at each call (a vector per call
+        would be freed by the garbage collector at moments that differ between
+        ranks, and destroying a parallel PETSc object is collective).
+        """
+        saved, self.offset = self.offset, None
+        r = self._out_of_balance
+        self._zero.set(0.0)
+        self._residual(None, self._zero, r)
+        self.offset = saved
+        self.du.x.array[:] = 0.0
+        return r
 
     def _timed_update(self):
         t0 = time.perf_counter()
@@ -264,6 +297,8 @@ class LoadStepper:
         self.log = log or (lambda msg: None)
         self.timers = solver.timers
         self.n_failures = 0
+        #: Halvings allowed in the re-equilibration after events (as the drivers' max_cuts).
+        self.max_reequilibration_cuts = 12
 
     # -- committed-state snapshot --------------------------------------------
     def _snapshot(self):
@@ -296,24 +331,63 @@ class LoadStepper:
                 "events": 0, "why": "" if ok else result.describe()}
         if ok:
             t_ev = time.perf_counter()
-            while ok and (pending := self.operator.pending_events()) > 0:
-                if info["rounds"] >= self.max_event_rounds:
-                    ok = False
-                    info["why"] = (
-                        f"event loop did not settle in {self.max_event_rounds} rounds "
-                        f"({pending} events still pending)"
-                    )
-                    break
-                info["events"] += self.operator.commit_events()
-                info["rounds"] += 1
-                self.set_load(t + dt, t + dt)
-                ok, result = self._solve_and_commit()
-                if not ok:
-                    info["why"] = f"re-equilibration after events: {result.describe()}"
+            ok = self._event_loop(t + dt, info)
             self.timers.add("event loop", time.perf_counter() - t_ev)
         if not ok:
             self._restore(snap)
         return ok, info
+
+    def _event_loop(self, t: float, info: dict) -> bool:
+        """Commit pending events and re-equilibrate at the load ``t``, until none are left."""
+        while (pending := self.operator.pending_events()) > 0:
+            if info["rounds"] >= self.max_event_rounds:
+                info["why"] = (f"event loop did not settle in {self.max_event_rounds} rounds "
+                               f"({pending} events still pending)")
+                return False
+            info["events"] += self.operator.commit_events()
+            info["rounds"] += 1
+            self.set_load(t, t)
+            ok, why = self._reequilibrate()
+            if not ok:
+                info["why"] = f"re-equilibration after events: {why}"
+                return False
+        return True
+
+    def _reequilibrate(self) -> tuple[bool, str]:
+        """Restore equilibrium at fixed loads after events, by continuation.
+
+        Buckling can make the stress jump so far that no Newton iterate reaches
+        equilibrium at once (in a drained test the lateral stress may jump
+        across the confining pressure). The out-of-balance force ``r_c`` of
+        the committed state is then removed in committed fractions: solve
+        ``F(du) + (1 - f / remaining) r_c = 0``, first with ``f = remaining``,
+        halving ``f`` on failure and doubling it again after a success, exactly
+        as the material-point drivers do with their stress targets. The
+        continuation stops early (successfully) as soon as new events are
+        pending, so the caller commits them first.
+        """
+        remaining, size, cuts = 1.0, 1.0, 0
+        try:
+            while remaining > 0.0:
+                f = min(size, remaining)
+                scale = 1.0 - f / remaining
+                self.solver.offset = (self.solver.out_of_balance(), scale) if scale else None
+                ok, result = self._solve_and_commit()
+                if not ok:
+                    cuts += 1
+                    if cuts > self.max_reequilibration_cuts:
+                        norms = ", ".join(f"{r:.2e}" for r in result.residual_norms)
+                        return False, (f"{result.describe()} with {f:.3g} of the out-of-balance "
+                                       f"force after {cuts - 1} cuts; residual norms {norms}")
+                    size = f * 0.5
+                    continue
+                remaining -= f
+                if remaining > 0.0 and self.operator.pending_events() > 0:
+                    return True, ""
+                size = min(1.0, 2.0 * size)
+        finally:
+            self.solver.offset = None
+        return True, ""
 
     def run(self, t0: float, t1: float, on_step: Callable[[StepInfo], None] | None = None):
         """Advance the load parameter from ``t0`` to ``t1``.

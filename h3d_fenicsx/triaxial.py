@@ -9,10 +9,12 @@ Stages:
    ``u_z``) while the lateral pressure stays ``p0``.
 
 Platens are smooth by default: only ``u_z`` is prescribed on the ends, and the
-rigid-body modes are removed by constraints that a homogeneous deformation
-satisfies (``u_x = u_y = 0`` at the centres of both end faces, ``u_y = 0`` at
-the point ``(R, 0, 0)``), so the response is homogeneous. Rough platens fix
-``u_x = u_y`` on both ends.
+remaining rigid-body modes are removed by constraints that every homogeneous
+deformation satisfies (``u_x = u_y = 0`` at the centre of the bottom face,
+``u_y = 0`` at the point ``(R, 0, 0)``, with the rotation about the axis free
+to absorb ``eps_xy``), so the response is homogeneous even for an anisotropic
+orientation set, whose shear strains under axial load are not zero. Rough
+platens fix ``u_x = u_y = 0`` on both ends.
 
 Kinematics: small strain on the reference mesh; the strain is the sum of the
 step increments. Results are reported in the soil-mechanics convention
@@ -58,6 +60,11 @@ class TriaxialSettings:
         platens: ``"smooth"`` or ``"rough"``.
         write_every: Write fields every N axial steps (0: only at the end).
         output: Results folder.
+        step_growth: Factor on the increment after an easy step (1: fixed
+            increments, as the material-point comparison needs), at most
+            ``max_axial_step``.
+        rtol: Relative residual tolerance of Newton.
+        atol: Absolute residual tolerance, relative to p0 times the lateral area.
     """
 
     mesh: Path
@@ -72,6 +79,7 @@ class TriaxialSettings:
     platens: str = "smooth"
     write_every: int = 10
     output: Path = Path("results")
+    step_growth: float = 1.5
     rtol: float = 1e-9
     atol: float = 1e-10
 
@@ -95,6 +103,7 @@ class TriaxialSettings:
             (self.platens in ("smooth", "rough"),
              f"platens = {self.platens!r} must be 'smooth' or 'rough'"),
             (self.write_every >= 0, f"write_every = {self.write_every} must be >= 0"),
+            (self.step_growth >= 1.0, f"step growth = {self.step_growth!r} must be >= 1"),
         ]
         for ok, message in checks:
             if not ok:
@@ -189,12 +198,15 @@ class TriaxialSpecimen:
         bottom_z = fem.dirichletbc(zero, face_dofs(BOTTOM, 2), V.sub(2))
         top_z_dofs = face_dofs(TOP, 2)
         top_z = fem.dirichletbc(self.top_increment, top_z_dofs, V.sub(2))
-        H, R = self.height, self.radius
+        R = self.radius
+        # u_z on the end faces already removes the z translation and the
+        # rotations about x and y; these three remove the x, y translations and
+        # the rotation about z. Any homogeneous strain (shears included, which
+        # an anisotropic orientation set produces) stays admissible: a point
+        # constraint at the top centre would forbid the simple shear u_x ~ z.
         rigid = [
             fem.dirichletbc(zero, point_dofs((0, 0, 0), 0), V.sub(0)),
             fem.dirichletbc(zero, point_dofs((0, 0, 0), 1), V.sub(1)),
-            fem.dirichletbc(zero, point_dofs((0, 0, H), 0), V.sub(0)),
-            fem.dirichletbc(zero, point_dofs((0, 0, H), 1), V.sub(1)),
             fem.dirichletbc(zero, point_dofs((R, 0, 0), 1), V.sub(1)),
         ]
         iso = [bottom_z, *rigid]
@@ -371,7 +383,8 @@ def run_triaxial(
 
     stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=settings.axial_step,
                           dt_min=settings.min_axial_step,
-                          dt_max=settings.max_axial_step or settings.axial_step, log=log)
+                          dt_max=settings.max_axial_step or settings.axial_step,
+                          grow=settings.step_growth, log=log)
     failure = None
     try:
         stepper.run(0.0, final, on_step=on_step)

@@ -5,6 +5,8 @@ The suite runs serially (``pytest tests``) and under MPI
 not installed, so the kernel and driver tests run on any Python with Numba.
 """
 
+import gc
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -27,6 +29,8 @@ def shared_tmp(comm):
     path = Path(comm.bcast(path, root=0))
     yield path
     comm.barrier()
+    if comm.rank == 0:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 @pytest.fixture
@@ -43,3 +47,29 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if not item.path.name.startswith("test_fe_"):
             item.add_marker(pytest.mark.serial)
+
+
+@pytest.fixture(autouse=True)
+def collective_garbage_collection():
+    """Free PETSc objects on every rank at the same point.
+
+    Destroying a parallel PETSc object (a MUMPS factorisation, say) is
+    collective. Python's cyclic garbage collector runs at moments that differ
+    between ranks, and would then destroy the solvers of a finished test on one
+    rank while the other is inside a collective call of the next test: a
+    deadlock. Under MPI the automatic collector is therefore off and every test
+    ends with a collection on all ranks.
+    """
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        yield
+        return
+    world = MPI.COMM_WORLD
+    if world.size > 1:
+        gc.disable()
+    yield
+    if world.size > 1:
+        world.barrier()
+        gc.collect()
+        world.barrier()
