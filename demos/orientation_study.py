@@ -76,7 +76,8 @@ def run(orientations: str, axis: str, d_eps: float, n_substeps: int = 1,
     """Isotropic compression to P0 then drained triaxial to EPS_MAX; returns results."""
     params = default_parameters().with_overrides(orientations=orientations)
     material = drivers.make_h3d_material(params)
-    opt = drivers.DriverOptions(progress_every=progress, n_substeps=n_substeps)
+    opt = drivers.DriverOptions(progress_every=progress, n_substeps=n_substeps,
+                                stop_on_failure=True)
     t0 = time.perf_counter()
     res = drivers.isotropic_then_drained(material, P0, EPS_MAX, d_eps, axis=axis, options=opt)
     res.meta["wall"] = time.perf_counter() - t0
@@ -94,13 +95,17 @@ def compare(res, ref) -> dict:
     peak_ref = float(ref.q.max())
     dq = np.abs(res.q - q_ref) / peak_ref
     sel = res.eps_a >= 0.24 - 1e-12
+    collapsed = "failed" in res.meta  # the run stopped early: the point lost all its load
+    beyond = ref.q[ref.eps_a > res.eps_a[-1]]
+    err_q = max(float(np.max(dq)), float(beyond.max()) / peak_ref if collapsed else 0.0)
     return {
-        "err_q": float(np.max(dq)),
+        "collapsed_at": float(res.eps_a[-1]) if collapsed else np.nan,
+        "err_q": err_q,
         "err_q_5": float(np.max(dq[res.eps_a <= 0.05 + 1e-12])),
         "err_q_10": float(np.max(dq[res.eps_a <= 0.10 + 1e-12])),
         "err_ev": float(np.max(np.abs(res.eps_v - ev_ref))),
-        "drop": largest_drop(res),
-        "q_over_p_24_25": float(np.mean(res.q_over_p[sel])),
+        "drop": 1.0 if collapsed else largest_drop(res),
+        "q_over_p_24_25": float(np.mean(res.q_over_p[sel])) if sel.any() else np.nan,
     }
 
 

@@ -50,8 +50,8 @@ MESHES = HERE.parent / "meshes"
 #: set, axial strain increment in %, final strain in %).
 DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, orientations="default",
                 step=0.02, final_strain=25.0)
-QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:8x8x8+sym",
-             step=0.1, final_strain=10.0)
+QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:12x12x12+sym",
+             step=0.05, final_strain=15.0)
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:

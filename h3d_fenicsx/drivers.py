@@ -188,6 +188,10 @@ class DriverOptions:
             path for orientation sets valid only for loading axisymmetric about
             the axis (``axisym:*`` sets, axis x1); for an isotropic law the answer
             is the same as without it.
+        stop_on_failure: On a step that cannot be completed (minimum increment,
+            event loop not settling, e.g. a material point that has lost all its
+            meso-structures), stop and return the steps done so far, with the
+            reason in ``meta["failed"]``, instead of raising.
     """
 
     tol: float = 1e-8
@@ -199,6 +203,7 @@ class DriverOptions:
     n_substeps: int | None = None
     on_step: Callable[[int, PointDriver], None] | None = None
     axisymmetric: bool = False
+    stop_on_failure: bool = False
 
     def __post_init__(self):
         if not (math.isfinite(self.tol) and 0.0 < self.tol < 1e-2):
@@ -465,12 +470,15 @@ class PointDriver:
                 ncut += 1
                 info.cuts += 1
                 if ncut > opt.max_cuts:
+                    lost = ("; the material point carries no stress any more (all its "
+                            "load-carrying sub-structures are lost)"
+                            if not np.any(self.stress) else "")
                     raise ConvergenceError(
                         f"step '{control.key}' did not converge with the smallest increment "
                         f"(fraction {f:.3g} of the step, prescribed strain increment "
                         f"{np.array2string(control.fixed * f, precision=3)}, stress target "
                         f"{np.array2string(target, precision=6)}, tol {opt.tol:g}, "
-                        f"{opt.max_iter} iterations); the state was not committed"
+                        f"{opt.max_iter} iterations); the state was not committed{lost}"
                     )
                 size = f * 0.5
                 continue
@@ -585,6 +593,20 @@ class _Recorder:
         )
 
 
+def _run_steps(drv: PointDriver, rec: _Recorder, controls) -> None:
+    """Run and record the steps; stop early on failure if the options say so."""
+    for ctrl in controls:
+        try:
+            info = drv.step(ctrl)
+        except DriverError as exc:
+            if not drv.options.stop_on_failure:
+                raise
+            rec.meta["failed"] = str(exc)
+            rec.meta["failed_at_step"] = len(rec.rows)
+            return
+        rec.add(info)
+
+
 # --------------------------------------------------------------------------------------
 # Input checks
 # --------------------------------------------------------------------------------------
@@ -675,18 +697,22 @@ def isotropic_compression(material: Material, p0: float, n_steps: int = 20, stat
     r1, r2 = _lateral(a)
     eye = np.eye(6)
     cols, rows = _shear_control(opt)
-    for i in range(1, n_steps + 1):
-        # Linear path from the starting stress to (p0, p0, p0, 0, 0, 0).
-        s = start + (i / n_steps) * (np.array([p0, p0, p0, 0, 0, 0]) - start)
-        if opt.axisymmetric:  # unknowns: axial strain, common lateral strain
-            free = np.column_stack([eye[a], eye[r1] + eye[r2]])
-            rws = np.vstack([eye[a], 0.5 * (eye[r1] + eye[r2])])
-            tgt = -np.array([s[a], 0.5 * (s[r1] + s[r2])])
-        else:  # all normal components (and the shear ones unless told) stress controlled
-            free = eye[:, [0, 1, 2] + cols]
-            rws = eye[[0, 1, 2] + rows]
-            tgt = -s[[0, 1, 2] + rows]
-        rec.add(drv.step(StepControl(np.zeros(6), free, rws, tgt, key="isotropic")))
+
+    def controls():
+        for i in range(1, n_steps + 1):
+            # Linear path from the starting stress to (p0, p0, p0, 0, 0, 0).
+            s = start + (i / n_steps) * (np.array([p0, p0, p0, 0, 0, 0]) - start)
+            if opt.axisymmetric:  # unknowns: axial strain, common lateral strain
+                free = np.column_stack([eye[a], eye[r1] + eye[r2]])
+                rws = np.vstack([eye[a], 0.5 * (eye[r1] + eye[r2])])
+                tgt = -np.array([s[a], 0.5 * (s[r1] + s[r2])])
+            else:  # all normal components (and the shear ones unless told) stress controlled
+                free = eye[:, [0, 1, 2] + cols]
+                rws = eye[[0, 1, 2] + rows]
+                tgt = -s[[0, 1, 2] + rows]
+            yield StepControl(np.zeros(6), free, rws, tgt, key="isotropic")
+
+    _run_steps(drv, rec, controls())
     return rec.results()
 
 
@@ -735,8 +761,7 @@ def drained_triaxial(material: Material, state, eps_a_max: float, d_eps: float,
                            key="drained")
     rec = _Recorder(drv, "drained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
                                            "confining": confining, **material.describe()})
-    for _ in range(n):
-        rec.add(drv.step(ctrl))
+    _run_steps(drv, rec, (ctrl for _ in range(n)))
     return rec.results()
 
 
@@ -773,8 +798,7 @@ def undrained_triaxial(material: Material, state, eps_a_max: float, d_eps: float
     ctrl = StepControl(fixed, free, rws, np.zeros(len(lead) + len(cols)), key="undrained")
     rec = _Recorder(drv, "undrained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
                                              **material.describe()})
-    for _ in range(n):
-        rec.add(drv.step(ctrl))
+    _run_steps(drv, rec, (ctrl for _ in range(n)))
     return rec.results()
 
 
@@ -802,8 +826,7 @@ def oedometric_compression(material: Material, state, eps_a_max: float, d_eps: f
     ctrl = component_control(inc, np.zeros(6), key="oedometric")
     rec = _Recorder(drv, "oedometric", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
                                               **material.describe()})
-    for _ in range(n):
-        rec.add(drv.step(ctrl))
+    _run_steps(drv, rec, (ctrl for _ in range(n)))
     return rec.results()
 
 
@@ -860,10 +883,12 @@ def mixed_path(material: Material, state, segments: Sequence[PathSegment], axis:
     for k, seg in enumerate(segments):
         vals = np.array([float(v) for v in seg.values]) * soil_to_mandel
         start = drv.stress.copy()
-        for i in range(1, seg.n_steps + 1):
-            inc = [vals[c] if seg.control[c] == "e" else None for c in range(6)]
-            tgt = start + (i / seg.n_steps) * (vals - start)
-            rec.add(drv.step(component_control(inc, tgt, key=f"mixed{k}")))
+        inc = [vals[c] if seg.control[c] == "e" else None for c in range(6)]
+        ctrls = (component_control(inc, start + (i / seg.n_steps) * (vals - start),
+                                   key=f"mixed{k}") for i in range(1, seg.n_steps + 1))
+        _run_steps(drv, rec, ctrls)
+        if "failed" in rec.meta:
+            break
     return rec.results()
 
 
@@ -894,6 +919,8 @@ def isotropic_then_drained(material: Material, p0: float, eps_a_max: float, d_ep
     _check_positive("eps_a_max", eps_a_max)
     _check_positive("d_eps", d_eps)
     iso = isotropic_compression(material, p0, n_iso, options=options, axis=axis)
+    if "failed" in iso.meta:
+        raise DriverError(f"isotropic compression to p0 = {p0!r} Pa failed: {iso.meta['failed']}")
     res = drained_triaxial(material, iso.state, eps_a_max, d_eps, axis, confining=p0,
                            options=options, strain=iso.end_strain)
     res.preload = iso

@@ -246,6 +246,7 @@ class StepInfo:
     attempts: int
     residual_norms: list[float]
     wall: float
+    reequilibration_cuts: int = 0
 
 
 class LoadStepper:
@@ -265,6 +266,7 @@ class LoadStepper:
         easy_iterations: Newton iterations that count as easy.
         max_event_rounds: Bound of the event loop of one step.
         log: Callable receiving progress messages (e.g. print on rank 0).
+        predictor: Start Newton from the previous increment, scaled to ``dt``.
     """
 
     def __init__(
@@ -280,6 +282,7 @@ class LoadStepper:
         easy_iterations: int = 4,
         max_event_rounds: int = 50,
         log: Callable[[str], None] | None = None,
+        predictor: bool = True,
     ):
         if not (dt > 0 and dt_min > 0 and dt_min <= dt):
             raise ValueError(f"need 0 < dt_min <= dt, got dt = {dt}, dt_min = {dt_min}")
@@ -297,6 +300,12 @@ class LoadStepper:
         self.log = log or (lambda msg: None)
         self.timers = solver.timers
         self.n_failures = 0
+        #: Start each load step from the previous step's increment (scaled).
+        self.predictor = predictor
+        self._previous = None
+        self._converged_du = None
+        #: The committed steps of the last :meth:`run`.
+        self.history: list[StepInfo] = []
         #: Halvings allowed in the re-equilibration after events (as the drivers' max_cuts).
         self.max_reequilibration_cuts = 12
 
@@ -311,30 +320,42 @@ class LoadStepper:
         self.solver.du.x.array[:] = 0.0
         self.operator.set_state(state_saved)
 
-    def _solve_and_commit(self) -> tuple[bool, object]:
+    def _solve_and_commit(self, guess: np.ndarray | None = None) -> tuple[bool, object]:
         du = self.solver.du
-        du.x.array[:] = 0.0
+        du.x.array[:] = 0.0 if guess is None else guess
         result = self.solver.solve()
         if result.converged:
+            self._converged_du = du.x.array.copy()
             self.u.x.array[:] += du.x.array
             self.u.x.scatter_forward()
             self.operator.advance()
-            du.x.array[:] = 0.0
+        du.x.array[:] = 0.0
         return result.converged, result
 
     def try_step(self, t: float, dt: float) -> tuple[bool, dict]:
         """One atomic attempt: load increment, then the event loop."""
         snap = self._snapshot()
         self.set_load(t, t + dt)
-        ok, result = self._solve_and_commit()
+        # Predictor: the previous load step's increment, scaled. The drained
+        # response of the 3D-H law with a frozen buckled set is piecewise
+        # smooth and its equilibrium need not be unique; starting every step
+        # the same way (as the material-point drivers do) follows the branch
+        # continued from the previous step.
+        guess = None
+        if self.predictor and self._previous is not None:
+            guess = self._previous[0] * (dt / self._previous[1])
+        ok, result = self._solve_and_commit(guess)
+        main_du = self._converged_du if ok else None
         info = {"iterations": result.iterations, "norms": result.residual_norms, "rounds": 0,
-                "events": 0, "why": "" if ok else result.describe()}
+                "events": 0, "cuts": 0, "why": "" if ok else result.describe()}
         if ok:
             t_ev = time.perf_counter()
             ok = self._event_loop(t + dt, info)
             self.timers.add("event loop", time.perf_counter() - t_ev)
         if not ok:
             self._restore(snap)
+        elif main_du is not None:
+            self._previous = (main_du, dt)
         return ok, info
 
     def _event_loop(self, t: float, info: dict) -> bool:
@@ -347,13 +368,13 @@ class LoadStepper:
             info["events"] += self.operator.commit_events()
             info["rounds"] += 1
             self.set_load(t, t)
-            ok, why = self._reequilibrate()
+            ok, why = self._reequilibrate(info)
             if not ok:
                 info["why"] = f"re-equilibration after events: {why}"
                 return False
         return True
 
-    def _reequilibrate(self) -> tuple[bool, str]:
+    def _reequilibrate(self, info: dict) -> tuple[bool, str]:
         """Restore equilibrium at fixed loads after events, by continuation.
 
         Buckling can make the stress jump so far that no Newton iterate reaches
@@ -375,6 +396,7 @@ class LoadStepper:
                 ok, result = self._solve_and_commit()
                 if not ok:
                     cuts += 1
+                    info["cuts"] += 1
                     if cuts > self.max_reequilibration_cuts:
                         norms = ", ".join(f"{r:.2e}" for r in result.residual_norms)
                         return False, (f"{result.describe()} with {f:.3g} of the out-of-balance "
@@ -400,6 +422,7 @@ class LoadStepper:
                 state is the last converged one.
         """
         t, steps = t0, []
+        self.history = steps
         dt = self.dt
         span = t1 - t0
         while t < t1 - 1e-12 * abs(span):
@@ -423,7 +446,8 @@ class LoadStepper:
                 dt = new_dt
             t += dt
             step = StepInfo(len(steps) + 1, t, dt, info["iterations"], info["rounds"],
-                            info["events"], attempts, info["norms"], time.perf_counter() - wall0)
+                            info["events"], attempts, info["norms"], time.perf_counter() - wall0,
+                            info["cuts"])
             steps.append(step)
             if on_step is not None:
                 on_step(step)

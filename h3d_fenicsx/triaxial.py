@@ -117,7 +117,8 @@ class TriaxialSettings:
 
 HISTORY_COLUMNS = [
     "step", "eps_a", "q", "p", "eps_v", "q_avg", "p_avg", "sigma_r_avg",
-    "newton_iterations", "d_eps_a", "attempts", "event_rounds", "events", "wall_s",
+    "newton_iterations", "d_eps_a", "attempts", "event_rounds", "events",
+    "reequilibration_cuts", "wall_s",
 ]
 
 
@@ -360,6 +361,7 @@ def run_triaxial(
             "newton_iterations": step.iterations if step else 0,
             "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
             "event_rounds": step.event_rounds if step else 0, "events": step.events if step else 0,
+            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
             "wall_s": time.perf_counter() - t_start,
         }
         for k, v in spec.quantity_averages().items():

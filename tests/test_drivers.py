@@ -280,12 +280,52 @@ needs_h3d = pytest.mark.skipif(not h3d_available, reason="h3d_fenicsx.h3d not av
 
 
 @needs_h3d
-def test_h3d_drained_holds_lateral_stress():
+@pytest.mark.parametrize("axis", ["x1", "x3"])
+def test_h3d_drained_holds_lateral_stress(axis):
     mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, 200e3, 0.02, 1e-4, axis="x3")
+    res = dr.isotropic_then_drained(mat, 200e3, 0.03, 1e-4, axis=axis)
     assert lateral_error(res, 200e3) < 1e-6
     assert np.all(np.isfinite(res.q))
-    assert res.q.max() > 0.5 * 200e3
+    assert res.events.sum() > 0  # the event loop was exercised (buckling before 3 %)
+    # shear stresses (held at zero) and axial strain = sum of the increments
+    assert np.max(np.abs(res.stress[:, 3:])) < 1e-6 * 200e3
+    np.testing.assert_allclose(np.diff(res.eps_a), 1e-4, rtol=1e-9)
+
+
+@needs_h3d
+def test_h3d_invariants_along_a_drained_path():
+    """Compatibility (eq. 8) and Coulomb at every committed step (read via meso_state)."""
+    mat = dr.make_h3d_material()
+    kn, tan_phi, two_r = mat.params.kn, mat.params.tan_phi_g, 2 * mat.params.r_g
+    worst = {"compat": 0.0, "coulomb": 0.0, "pending": 0}
+
+    def check(step, drv):
+        ms = mat.meso_state(drv.state)
+        for h, (d, dd, l2, al, n1, t1) in enumerate(
+                (("d1", "d2", "l2", "alpha_a", "n1", "t1"), ("d3", "d4", "l3", "alpha_b", "n3",
+                                                             "t3"))):
+            alive = ~ms["buckled_a" if h == 0 else "buckled_b"][0]
+            a = np.radians(ms[al][0][alive])
+            c1 = ms["l1"][0][alive] - ms[dd][0][alive] - 2 * ms[d][0][alive] * np.cos(a)
+            c2 = ms[l2][0][alive] - 2 * ms[d][0][alive] * np.sin(a)
+            worst["compat"] = max(worst["compat"], np.max(np.abs(c1)) / two_r,
+                                  np.max(np.abs(c2)) / two_r)
+            excess = np.abs(ms[t1][0][alive]) - tan_phi * ms[n1][0][alive]
+            worst["coulomb"] = max(worst["coulomb"], np.max(excess) / (kn * two_r))
+            assert np.all(ms[n1][0][~alive] == 0.0) and np.all(ms[t1][0][~alive] == 0.0)
+        worst["pending"] = max(worst["pending"], int(mat.pending_events(drv.state)[0]))
+
+    opt = dr.DriverOptions(on_step=check)
+    dr.isotropic_then_drained(mat, 200e3, 0.06, 2e-4, axis="x1", options=opt)
+    assert worst["compat"] < 1e-12
+    assert worst["coulomb"] < 1e-12
+    assert worst["pending"] == 0  # every committed step leaves no uncommitted event
+
+
+#: Fidelity of the calibration (demos/report/README.md): default orientation set, axial
+#: increments of 1e-4 with 5 kernel sub-steps (the step-size study shows that one
+#: explicit sub-step per 1e-4 is not converged).
+CAL_D_EPS, CAL_NSUB = 1e-4, 5
 
 
 def _q_over_p_window(res, lo=0.24, hi=0.25):
@@ -297,7 +337,8 @@ def _q_over_p_window(res, lo=0.24, hi=0.25):
 @pytest.mark.slow
 def test_h3d_calibrated_defaults_peak_at_200kPa():
     mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, 200e3, 0.08, 2e-4, axis="x1")
+    res = dr.isotropic_then_drained(mat, 200e3, 0.08, CAL_D_EPS, axis="x1",
+                                    options=dr.DriverOptions(n_substeps=CAL_NSUB))
     eps_peak = res.eps_a[int(np.argmax(res.q))]
     assert 0.04 <= eps_peak <= 0.06, eps_peak
 
@@ -307,5 +348,25 @@ def test_h3d_calibrated_defaults_peak_at_200kPa():
 @pytest.mark.parametrize("p0", [100e3, 200e3, 400e3])
 def test_h3d_calibrated_defaults_large_strain_ratio(p0):
     mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, p0, 0.25, 2e-4, axis="x1")
-    assert abs(_q_over_p_window(res) - 1.25) <= 0.08
+    res = dr.isotropic_then_drained(mat, p0, 0.25, CAL_D_EPS, axis="x1",
+                                    options=dr.DriverOptions(n_substeps=CAL_NSUB))
+    assert abs(_q_over_p_window(res) - 1.25) <= 0.08, _q_over_p_window(res)
+
+
+@needs_h3d
+def test_h3d_cli_gives_the_python_numbers(tmp_path):
+    out = tmp_path / "h3d"
+    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "h3d",
+           "--p0", "150e3", "--eps-max", "0.004", "--d-eps", "2e-4", "--axis", "x2",
+           "--orientations", "turned:8x8x8+sym", "--out", str(out), "--no-png"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    cli = dr.read_csv(out.with_suffix(".csv"))
+    from h3d_fenicsx.parameters import default_parameters
+
+    mat = dr.make_h3d_material(default_parameters().with_overrides(
+        orientations="turned:8x8x8+sym"))
+    py = dr.isotropic_then_drained(mat, 150e3, 0.004, 2e-4, axis="x2")
+    py.to_csv(tmp_path / "py.csv")
+    ref = dr.read_csv(tmp_path / "py.csv")
+    for col in ref:
+        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)

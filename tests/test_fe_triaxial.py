@@ -36,9 +36,11 @@ def test_elastic_triaxial_is_exact_at_every_step(comm, small_mesh, shared_tmp):
     # The platen reaction agrees with the volume average of the stress.
     np.testing.assert_allclose(history["q_avg"][1:], history["q"][1:], rtol=1e-8)
     np.testing.assert_allclose(history["sigma_r_avg"], P0, rtol=1e-8)
-    # A linear law: Newton converges in one or two iterations per step.
+    # A linear law: Newton converges in one iteration from zero (the first
+    # step) and at most two in any step; with the predictor (the previous
+    # increment) later steps may already be converged at iteration 0.
     its = history["newton_iterations"][1:]
-    assert its.min() >= 1 and its.max() <= 2
+    assert its[0] == 1 and its.max() <= 2
     reason = spec.axial_solver.problem.solver.getConvergedReason()
     assert reason in (2, 3)  # CONVERGED_FNORM_ABS / _RELATIVE
 

@@ -1,0 +1,196 @@
+"""The 3D-H law in the FE solve: against the material point, across ranks, Newton, failures."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+dolfinx = pytest.importorskip("dolfinx")
+
+from mpi4py import MPI  # noqa: E402
+
+from h3d_fenicsx import drivers  # noqa: E402
+from h3d_fenicsx.h3d import H3DMaterial  # noqa: E402
+from h3d_fenicsx.parameters import default_parameters  # noqa: E402
+from h3d_fenicsx.solver import LoadStepper  # noqa: E402
+from h3d_fenicsx.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+P0 = 200e3
+#: A set fine enough to keep a load-carrying core to 10 % and cheap enough for tests.
+ORIENTATIONS = "turned:12x12x12+sym"
+
+
+def _material():
+    return H3DMaterial(default_parameters().with_overrides(orientations=ORIENTATIONS))
+
+
+def _settings(mesh, out, **kw):
+    base = dict(mesh=mesh, confining_pressure=P0, final_axial_strain=0.10, axial_step=1e-3,
+                step_growth=1.0, degree=1, quadrature_degree=1, output=out, write_every=0)
+    base.update(kw)
+    return TriaxialSettings(**base)
+
+
+@pytest.fixture(scope="module")
+def material_point():
+    """Isotropic compression, then drained triaxial along x3, at one point."""
+    return drivers.isotropic_then_drained(_material(), P0, 0.10, 1e-3, axis="x3", n_iso=20)
+
+
+def test_homogeneous_specimen_equals_material_point(comm, small_mesh, shared_tmp, material_point):
+    mp = material_point
+    fe, spec, stepper = run_triaxial(comm, _settings(small_mesh, shared_tmp), _material(),
+                                     initial_state=mp.initial_state, write_fields=False)
+    n_points = comm.allreduce(spec.operator.n_owned_points)
+    # Same increments on both sides (no cut-back anywhere), so row i = row i.
+    assert stepper.n_failures == 0 and mp.cuts.sum() == 0
+    np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
+    assert fe["eps_a"][-1] >= 0.10 - 1e-12
+    q_scale = np.abs(mp.q).max()
+    assert np.abs(fe["q"] - mp.q).max() <= 0.005 * q_scale
+    assert np.abs(fe["eps_v"] - mp.eps_v).max() <= 1e-4
+    assert np.abs(fe["avg_void_ratio"] - mp.e).max() <= 1e-4
+    # Buckling events: the same steps, the same number per point, at every step.
+    assert mp.events.sum() > 0
+    np.testing.assert_array_equal(fe["events"], n_points * mp.events)
+    # The FE response is the homogeneous one: the reaction agrees with the average.
+    np.testing.assert_allclose(fe["q_avg"], fe["q"], atol=1e-6 * q_scale)
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="compares 1 rank with the MPI run")
+def test_one_rank_and_two_ranks_agree_with_events(comm, small_mesh, shared_tmp, material_point):
+    mp = material_point
+    kw = dict(final_axial_strain=0.04)
+    par, _, _ = run_triaxial(comm, _settings(small_mesh, shared_tmp / "par", **kw), _material(),
+                             initial_state=mp.initial_state, write_fields=False)
+    ser, _, _ = run_triaxial(MPI.COMM_SELF, _settings(small_mesh, shared_tmp / f"s{comm.rank}",
+                                                      **kw),
+                             _material(), initial_state=mp.initial_state, write_fields=False)
+    assert par["events"].sum() > 0
+    for key in ("d_eps_a", "newton_iterations", "events", "event_rounds", "attempts"):
+        np.testing.assert_array_equal(par[key], ser[key], err_msg=key)
+    # Relative 1e-8; absolute 1e-8 p0 for stresses near zero (q at the start).
+    for key, floor in (("q", P0), ("p", P0), ("eps_v", 1e-4), ("avg_void_ratio", 1.0),
+                       ("avg_buckled_fraction", 1.0)):
+        np.testing.assert_allclose(par[key], ser[key], rtol=1e-8, atol=1e-8 * floor,
+                                   err_msg=key)
+
+
+def _terminal_order(norms, floor):
+    """Observed order of the last three residual norms above the round-off floor.
+
+    ``log(r2 / r1) / log(r1 / r0)``; None when fewer than three norms lie above
+    the floor or they do not decrease (the sliding set still changing).
+    """
+    r = [x for x in norms if x > floor][-3:]
+    if len(r) < 3 or not (r[0] > r[1] > r[2]):
+        return None
+    return np.log(r[2] / r[1]) / np.log(r[1] / r[0])
+
+
+def test_newton_iterations_before_the_peak(comm, small_mesh, shared_tmp, material_point):
+    # The increment of the default demo, 2e-4, and a little more.
+    fe, _, _ = run_triaxial(comm, _settings(small_mesh, shared_tmp, axial_step=2.5e-4,
+                                            final_axial_strain=0.03),
+                            _material(), initial_state=material_point.initial_state,
+                            write_fields=False)
+    peak = material_point.eps_a[int(np.argmax(material_point.q))]
+    assert peak > 0.03  # the whole run is before the peak
+    its = fe["newton_iterations"][1:]
+    assert its.max() <= 6, its
+
+
+def test_newton_converges_quadratically(comm, small_mesh, shared_tmp, material_point):
+    # Larger increments, so that each solve has iterations to measure.
+    _, spec, stepper = run_triaxial(comm, _settings(small_mesh, shared_tmp,
+                                                    final_axial_strain=0.006),
+                                    _material(), initial_state=material_point.initial_state,
+                                    write_fields=False)
+    # Quadratic convergence once the set of sliding contacts has settled: the
+    # tangent is the derivative of the stress. Floor: round-off of the nodal forces.
+    floor = 1e-11 * P0 * spec.area
+    orders = [_terminal_order(s.residual_norms, floor) for s in stepper.history]
+    measured = [o for o in orders if o is not None]
+    assert orders[0] is not None and len(measured) >= 3, orders
+    assert min(measured) >= 1.8, (orders, [s.residual_norms for s in stepper.history])
+
+
+class FailsAboveStrain(H3DMaterial):
+    """3D-H, but the stress is NaN when a strain increment exceeds a threshold."""
+
+    threshold = 1.5e-3
+
+    def update(self, deps, state0, stress, tangent, state1):
+        super().update(deps, state0, stress, tangent, state1)
+        if np.abs(deps).max() > self.threshold:
+            stress[:] = np.nan
+
+
+def test_failed_step_restores_the_committed_state(comm, small_mesh, shared_tmp, material_point):
+    params = default_parameters().with_overrides(orientations=ORIENTATIONS)
+    material = FailsAboveStrain(params)
+    spec = TriaxialSpecimen(comm, _settings(small_mesh, shared_tmp), material)
+    op = spec.operator
+    spec.pressure.value = P0
+    op.set_state(np.broadcast_to(material_point.initial_state, op.state0.shape))
+
+    def set_axial(t_a, t_b):
+        spec.top_increment.value = -(t_b - t_a) * spec.height
+
+    stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=1e-3, dt_min=1e-5, grow=1.0)
+    steps = stepper.run(0.0, 0.004)  # some sliding and buckling first
+    assert sum(s.events for s in steps) > 0
+    state, u = op.state0.copy(), spec.u.x.array.copy()
+    ok, info = stepper.try_step(0.004, 4e-3)  # the material refuses this increment
+    assert not ok
+    np.testing.assert_array_equal(op.state0, state)
+    np.testing.assert_array_equal(op.state1, state)
+    np.testing.assert_array_equal(spec.u.x.array, u)
+    n = op.n_owned_points * 6
+    np.testing.assert_array_equal(op.stress_function.x.array[:n],
+                                  material.stress_of(state).ravel()[:n])
+    # Cut back and retried: the run goes on with accepted increments only.
+    stepper.dt = stepper.dt_max = 4e-3
+    more = stepper.run(0.004, 0.008)
+    assert stepper.n_failures >= 1 and max(s.dt for s in more) <= material.threshold
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs the demo in a subprocess")
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--phi-g", "70"], "phi_g"),
+        (["--orientations", "no-such-set"], "no-such-set"),
+        (["--p0", "0"], "p0 = 0.0"),
+        (["--params", "PARAMS"], "e0"),
+    ],
+)
+def test_demo_rejects_bad_input_before_the_mesh(args, message, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("kn = 1.5e5\nkt_over_kn = 0.5\nphi_g = 27.0\ne0 = 1.5\nr_g = 3.0e-4\n")
+    args = [str(bad) if a == "PARAMS" else a for a in args]
+    result = subprocess.run(
+        [sys.executable, str(REPO / "demos" / "triaxial.py"), "--output", str(tmp_path), *args],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert message in result.stdout
+    assert "cells" not in result.stdout  # failed before the mesh was read
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs mpirun itself")
+def test_quick_demo_under_mpirun(tmp_path):
+    result = subprocess.run(
+        ["mpirun", "-n", "2", sys.executable, str(REPO / "demos" / "triaxial.py"), "--quick",
+         "--final-strain", "3", "--output", str(tmp_path)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    history = np.genfromtxt(tmp_path / "history.csv", delimiter=",", names=True)
+    assert np.isclose(history["eps_a"][-1], 0.03)
+    assert history["q"].max() > 100e3 and history["avg_buckled_fraction"][-1] > 0
+    for name in ("history.png", "fields.xdmf", "fields.h5", "run.json"):
+        assert (tmp_path / name).is_file()
