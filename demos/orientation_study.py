@@ -25,8 +25,13 @@ Run (about 10 minutes on one core; ``--quick`` for a smoke run)::
 
     python demos/orientation_study.py            # writes demos/report/orientation_*.{csv,png}
 
-Outputs: a table on stdout, ``demos/report/orientation_study.csv``,
-``orientation_study.png``, ``step_study.csv``, ``step_study.png``.
+Outputs: a table on stdout, ``demos/report/orientation_study[_nsubN].csv`` and ``.png``
+(``--substeps N``), ``step_study_<set>.csv`` and ``.png``. The report
+(demos/report/README.md) was made with::
+
+    python demos/orientation_study.py --skip-steps                  # sets, 1 sub-step
+    python demos/orientation_study.py --skip-steps --substeps 5     # sets, 5 sub-steps
+    python demos/orientation_study.py --skip-sets --chosen turned:32x32x32+sym
 """
 
 from __future__ import annotations
@@ -117,72 +122,82 @@ def largest_drop(res) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--d-eps", type=float, default=1e-4, help="axial increment of the set study")
+    ap.add_argument("--substeps", type=int, default=1,
+                    help="kernel sub-steps per increment in the set study (all runs)")
     ap.add_argument("--quick", action="store_true", help="a small smoke run")
     ap.add_argument("--skip-steps", action="store_true", help="skip the step-size study")
     ap.add_argument("--chosen", default=None, help="set for the step-size study (default: pick)")
+    ap.add_argument("--skip-sets", action="store_true",
+                    help="only the step-size study (of --chosen), no set study")
     args = ap.parse_args(argv)
     REPORT.mkdir(parents=True, exist_ok=True)
     candidates, reference = (QUICK if args.quick else (CANDIDATES, REFERENCE))
     axes = ("x1", "x3")
+    tag = "" if args.substeps == 1 else f"_nsub{args.substeps}"  # output file suffix
+    nsub = args.substeps
 
-    # 1. The fine reference, for each axis (same increment as the candidates, so that
-    #    the difference measures the orientation quadrature only).
-    refs = {}
-    for axis in axes:
-        refs[axis] = run(reference, axis, args.d_eps)
-        r = refs[axis]
-        print(f"reference {reference} axis {axis}: peak q {r.q.max() / 1e3:.1f} kPa at "
-              f"{100 * r.eps_a[np.argmax(r.q)]:.2f} %, q/p(24-25 %) "
-              f"{np.mean(r.q_over_p[r.eps_a >= 0.24 - 1e-12]):.3f} ({r.meta['wall']:.0f} s)",
-              flush=True)
-        r.to_csv(REPORT / f"orientation_reference_{axis}.csv")
-
-    # 2. The candidates.
-    rows, curves = [], {}
-    print(f"\n{'set':24s} {'n':>5s} {'axis':>4s} {'err_q %':>8s} {'<=5%':>6s} {'<=10%':>6s} "
-          f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 25':>7s} {'events':>7s} {'time s':>7s}")
-    for name in candidates:
-        n = orientation_set(name).size
+    if args.skip_sets:
+        chosen = args.chosen or "default"
+    else:
+        # 1. The fine reference, for each axis (same increment as the candidates, so that
+        #    the difference measures the orientation quadrature only).
+        refs = {}
         for axis in axes:
-            res = run(name, axis, args.d_eps)
-            m = compare(res, refs[axis])
-            curves[name, axis] = res
-            rows.append({"set": name, "n": n, "axis": axis, **m,
-                         "events": int(res.events.sum()), "time_s": res.meta["wall"]})
-            print(f"{name:24s} {n:5d} {axis:>4s} {100 * m['err_q']:8.2f} "
-                  f"{100 * m['err_q_5']:6.2f} {100 * m['err_q_10']:6.2f} "
-                  f"{100 * m['err_ev']:9.3f} {100 * m['drop']:7.2f} {m['q_over_p_24_25']:7.3f} "
-                  f"{rows[-1]['events']:7d} {res.meta['wall']:7.1f}", flush=True)
-    _write_csv(REPORT / "orientation_study.csv", rows)
+            refs[axis] = run(reference, axis, args.d_eps, nsub)
+            r = refs[axis]
+            print(f"reference {reference} axis {axis}: peak q {r.q.max() / 1e3:.1f} kPa at "
+                  f"{100 * r.eps_a[np.argmax(r.q)]:.2f} %, q/p(24-25 %) "
+                  f"{np.mean(r.q_over_p[r.eps_a >= 0.24 - 1e-12]):.3f} ({r.meta['wall']:.0f} s)",
+                  flush=True)
+            r.to_csv(REPORT / f"orientation_reference_{axis}{tag}.csv")
 
-    # 3. Pick: the cheapest set meeting both targets for both axes.
-    ok = {}
-    for r in rows:
-        good = r["err_q"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
-        ok[r["set"]] = ok.get(r["set"], True) and good
-    passing = sorted((orientation_set(s).size, s) for s, g in ok.items() if g)
-    # Fallback if none passes over the whole curve: the cheapest set that passes the
-    # drop criterion and the q criterion up to 10 % axial strain.
-    ok10 = {}
-    for r in rows:
-        good = r["err_q_10"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
-        ok10[r["set"]] = ok10.get(r["set"], True) and good
-    passing10 = sorted((orientation_set(s).size, s) for s, g in ok10.items() if g)
-    print(f"sets meeting them up to 10 % axial strain: "
-          f"{', '.join(s for _, s in passing10) or 'none'}")
-    chosen = args.chosen or (passing[0][1] if passing else
-                             passing10[0][1] if passing10 else "default")
-    print(f"\nsets meeting err_q < {100 * TARGET_ERR_Q:g} % and drop < {100 * TARGET_DROP:g} % "
-          f"on both axes: {', '.join(s for _, s in passing) or 'none'}")
-    print(f"chosen default set: {chosen} ({orientation_set(chosen).size} entries)")
-    _plot_sets(rows, curves, refs, REPORT / "orientation_study.png")
+        # 2. The candidates.
+        rows, curves = [], {}
+        print(f"\n{'set':24s} {'n':>5s} {'axis':>4s} {'err_q %':>8s} {'<=5%':>6s} {'<=10%':>6s} "
+              f"{'err_ev %':>9s} {'drop %':>7s} {'q/p 25':>7s} {'events':>7s} {'time s':>7s}")
+        for name in candidates:
+            n = orientation_set(name).size
+            for axis in axes:
+                res = run(name, axis, args.d_eps, nsub)
+                m = compare(res, refs[axis])
+                curves[name, axis] = res
+                rows.append({"set": name, "n": n, "axis": axis, **m,
+                             "events": int(res.events.sum()), "time_s": res.meta["wall"]})
+                print(f"{name:24s} {n:5d} {axis:>4s} {100 * m['err_q']:8.2f} "
+                      f"{100 * m['err_q_5']:6.2f} {100 * m['err_q_10']:6.2f} "
+                      f"{100 * m['err_ev']:9.3f} {100 * m['drop']:7.2f} {m['q_over_p_24_25']:7.3f} "
+                      f"{rows[-1]['events']:7d} {res.meta['wall']:7.1f}", flush=True)
+        _write_csv(REPORT / f"orientation_study{tag}.csv", rows)
 
-    # 4. Step-size study with the chosen set (both axes), against its own 1e-5 run and
-    #    against the fine reference set.
+        # 3. Pick: the cheapest set meeting both targets for both axes.
+        ok = {}
+        for r in rows:
+            good = r["err_q"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
+            ok[r["set"]] = ok.get(r["set"], True) and good
+        passing = sorted((orientation_set(s).size, s) for s, g in ok.items() if g)
+        # Fallback if none passes over the whole curve: the cheapest set that passes the
+        # drop criterion and the q criterion up to 10 % axial strain.
+        ok10 = {}
+        for r in rows:
+            good = r["err_q_10"] < TARGET_ERR_Q and r["drop"] < TARGET_DROP
+            ok10[r["set"]] = ok10.get(r["set"], True) and good
+        passing10 = sorted((orientation_set(s).size, s) for s, g in ok10.items() if g)
+        print(f"sets meeting them up to 10 % axial strain: "
+              f"{', '.join(s for _, s in passing10) or 'none'}")
+        chosen = args.chosen or (passing[0][1] if passing else
+                                 passing10[0][1] if passing10 else "default")
+        print(f"\nsets meeting err_q < {100 * TARGET_ERR_Q:g} % and drop < {100 * TARGET_DROP:g} % "
+              f"on both axes: {', '.join(s for _, s in passing) or 'none'}")
+        print(f"chosen default set: {chosen} ({orientation_set(chosen).size} entries)")
+        _plot_sets(rows, curves, refs, REPORT / f"orientation_study{tag}.png")
+
+    # 4. Step-size study with the chosen set (both axes), against its own finest run.
     if not args.skip_steps:
-        # (axial increment, kernel sub-steps per increment); the last one is the finest.
-        configs = [(1e-3, 1), (5e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 2), (1e-4, 4),
-                   (5e-5, 1), (2e-5, 1), (1e-5, 1)]
+        # (axial increment, kernel sub-steps per increment); the last one is the finest
+        # (5e-6 per sub-step). Sub-steps refine the explicit integration only; smaller
+        # increments also refine the event detection and the Newton/event loop.
+        configs = [(1e-3, 1), (5e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 2), (1e-4, 5),
+                   (1e-4, 10), (5e-5, 1), (2e-5, 1), (1e-5, 1), (1e-4, 20)]
         if args.quick:
             configs = [(1e-3, 1), (2e-4, 1), (1e-4, 1), (1e-4, 4), (5e-5, 1)]
         srows, scurves = [], {}
@@ -202,8 +217,9 @@ def main(argv=None) -> int:
                       f"{100 * m['err_q_10']:6.2f} {100 * m['err_ev']:9.3f} "
                       f"{100 * m['drop']:7.2f} {m['q_over_p_24_25']:10.4f} "
                       f"{res.meta['wall']:7.1f}", flush=True)
-        _write_csv(REPORT / "step_study.csv", srows)
-        _plot_steps(srows, scurves, chosen, REPORT / "step_study.png")
+        stag = chosen.replace(":", "_").replace("+", "_")  # file-name friendly set name
+        _write_csv(REPORT / f"step_study_{stag}.csv", srows)
+        _plot_steps(srows, scurves, chosen, REPORT / f"step_study_{stag}.png")
     return 0
 
 
@@ -253,14 +269,16 @@ def _plot_sets(rows, curves, refs, path: Path) -> None:
 def _plot_steps(srows, scurves, chosen, path: Path) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     for axis, mk in (("x1", "o"), ("x3", "s")):
-        sel = [r for r in srows if r["axis"] == axis and r["n_substeps"] == 1][:-1]
+        # the finest run (error 0 by construction) is left out
+        sel = [r for r in srows if r["axis"] == axis and r["n_substeps"] == 1]
         # effective integration increment = d_eps / n_substeps
         ax[0].loglog([r["d_eps"] for r in sel], [100 * r["err_q"] for r in sel],
                      marker=mk, label=f"axis {axis}, 1 sub-step")
-        sub = [r for r in srows if r["axis"] == axis and r["n_substeps"] > 1]
+        sub = [r for r in srows if r["axis"] == axis and r["n_substeps"] > 1
+               and r["err_q"] > 0.0]
         ax[0].loglog([r["d_eps"] / r["n_substeps"] for r in sub],
                      [100 * r["err_q"] for r in sub], mk, mfc="none",
-                     label=f"axis {axis}, 1e-4 with sub-steps (at d_eps/nsub)")
+                     label=f"axis {axis}, 1e-4 with sub-steps (plotted at 1e-4/nsub)")
     ax[0].axhline(100 * TARGET_ERR_Q, color="k", lw=0.8)
     ax[0].set(xlabel="axial strain increment (per sub-step)",
               ylabel="max |q - q(finest)| / peak (%)",

@@ -159,8 +159,9 @@ def cone_diagnosis(material, state, strain) -> dict[str, float]:
     alpha = 0.5 * (ms["alpha_a"][0] + ms["alpha_b"][0])
     near = cone & (ang <= 10.0)
     # Stress ratio of one on-axis meso-structure seen as a sample: sigma_a = sigma_n,
-    # sigma_r = (sigma_t + sigma_w)/2 (survivors with n within 5 deg of the axis).
-    on = alive & (ang <= 5.0)
+    # sigma_r = (sigma_t + sigma_w)/2 (survivors with n within 10 deg of the axis; the
+    # default set has no orientation within 5 deg of x1).
+    on = near
     sn, sr = sig[on, 0], 0.5 * (sig[on, 1] + sig[on, 2])
     ratio = (sn - sr) / ((sn + 2.0 * sr) / 3.0)
     return {
@@ -267,7 +268,7 @@ def plot_diagnosis(res, material, diag_rows, hist_states, path):
     a.plot(100 * eps, [r["cone_q_over_p"] for r in diag_rows], "r--",
            label=f"q/p of the stress carried by survivors within {CONE_DEG:g} deg of the axis")
     a.plot(100 * eps, [r["axis_q_over_p"] for r in diag_rows], "b:",
-           label="stress ratio of an on-axis meso-structure (n within 5 deg)")
+           label="stress ratio of on-axis meso-structures (n within 10 deg)")
     a.set(xlabel="axial strain (%)", ylabel="q/p")
     a.legend(fontsize=8)
     a = ax[0, 1]

@@ -188,6 +188,10 @@ class DriverOptions:
             path for orientation sets valid only for loading axisymmetric about
             the axis (``axisym:*`` sets, axis x1); for an isotropic law the answer
             is the same as without it.
+        max_strain_increment: A Newton iterate whose strain increment has a
+            component larger than this (in absolute value) is rejected and the
+            step cut: it guards against "solutions" with absurd strains when the
+            material has lost its stiffness in some direction (collapse).
         stop_on_failure: On a step that cannot be completed (minimum increment,
             event loop not settling, e.g. a material point that has lost all its
             meso-structures), stop and return the steps done so far, with the
@@ -204,8 +208,12 @@ class DriverOptions:
     on_step: Callable[[int, PointDriver], None] | None = None
     axisymmetric: bool = False
     stop_on_failure: bool = False
+    max_strain_increment: float = 0.05
 
     def __post_init__(self):
+        if not (math.isfinite(self.max_strain_increment) and self.max_strain_increment > 0.0):
+            raise DriverError(f"max_strain_increment = {self.max_strain_increment!r} is not "
+                              "allowed: it must be finite and > 0")
         if not (math.isfinite(self.tol) and 0.0 < self.tol < 1e-2):
             raise DriverError(f"tol = {self.tol!r} is not allowed: it must be in (0, 1e-2)")
         for name in ("max_iter", "max_cuts", "max_event_rounds"):
@@ -413,6 +421,8 @@ class PointDriver:
         for it in range(opt.max_iter + 1):
             if not np.isfinite(norm):
                 return False, u, it, evals
+            if np.max(np.abs(fixed + A @ u)) > opt.max_strain_increment:
+                return False, u, it, evals  # runaway iterate: no stiffness left somewhere
             if norm <= opt.tol * ref:
                 return True, u, it, evals
             if it == opt.max_iter:

@@ -30,7 +30,10 @@ def main() -> None:
 
     t0 = time.perf_counter()
     _exercise(LinearElastic(1e7, 0.3))
-    _exercise(H3DMaterial(default_parameters()))
+    params = default_parameters()
+    _exercise(H3DMaterial(params))  # the normal-projection kernel
+    literal = params.with_overrides(localisation="literal", orientations="product:2x2x2")
+    _exercise(H3DMaterial(literal))  # the general kernel
     print(f"numba kernels compiled in {time.perf_counter() - t0:.1f} s")
 
 

@@ -194,3 +194,22 @@ def test_quick_demo_under_mpirun(tmp_path):
     assert history["q"].max() > 100e3 and history["avg_buckled_fraction"][-1] > 0
     for name in ("history.png", "fields.xdmf", "fields.h5", "run.json"):
         assert (tmp_path / name).is_file()
+    # The fields, read back from the file: smooth platens give a homogeneous
+    # specimen, so every cell average equals the specimen average of the CSV.
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(tmp_path / "fields.h5", "r") as f:
+        last = max(f["Function/void_ratio"].keys(), key=lambda k: float(k.replace("_", ".")))
+        assert np.isclose(float(last.replace("_", ".")), 0.03)
+        for name in ("void_ratio", "buckled_fraction", "sliding_fraction", "mean_alpha_a",
+                     "mean_alpha_b"):
+            cells = f[f"Function/{name}/{last}"][:].ravel()
+            np.testing.assert_allclose(cells, history[f"avg_{name}"][-1], rtol=1e-6, atol=1e-9)
+        stress = f[f"Function/stress/{last}"][:].reshape(-1, 3, 3)
+        u = f[f"Function/displacement/{last}"][:]
+        x = f["Mesh/mesh/geometry"][:]
+    sigma_r, sigma_a = -stress[:, 0, 0], -stress[:, 2, 2]
+    np.testing.assert_allclose(sigma_r, 200e3, rtol=1e-6)
+    np.testing.assert_allclose(sigma_a - sigma_r, history["q"][-1], rtol=1e-6)
+    # The top moved down by eps_a H (from the start of axial loading).
+    top = np.isclose(x[:, 2], x[:, 2].max())
+    np.testing.assert_allclose(u[top, 2], -0.03 * x[:, 2].max(), rtol=1e-9)
