@@ -454,7 +454,7 @@ class PointDriver:
                   abs(float(np.mean(self.stress[:3]))))
         return ref if ref > 0.0 else 1e-300
 
-    def _advance(self, control: StepControl, info: StepInfo, handle_events: bool) -> None:
+    def _advance(self, control: StepControl, info: StepInfo, handle_events: bool) -> bool:
         """Complete ``control`` from the committed state, cutting on failure.
 
         After each committed sub-step the event loop runs (if ``handle_events``);
@@ -466,7 +466,7 @@ class PointDriver:
         opt = self.options
         remaining = 1.0  # fraction of the step still to do (sums of powers of 2: exact)
         size = 1.0
-        ncut = 0
+        min_size = 0.5**opt.max_cuts
         while remaining > 0.0:
             f = min(size, remaining)
             # Stress targets are approached linearly from the committed value.
@@ -477,9 +477,8 @@ class PointDriver:
             info.iterations += its
             info.evaluations += evals
             if not ok:
-                ncut += 1
                 info.cuts += 1
-                if ncut > opt.max_cuts:
+                if f <= min_size:
                     lost = ("; the material point carries no stress any more (all its "
                             "load-carrying sub-structures are lost)"
                             if not np.any(self.stress) else "")
@@ -1023,7 +1022,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="h3d-point",
         description="Material-point tests (compression positive, stresses in Pa). Every "
-                    "test except 'mixed' starts with an isotropic compression to --p0.")
+                    "test starts with an isotropic compression to --p0 ('mixed': unless "
+                    "--no-preload); writes PREFIX.csv (one row per step, full precision) "
+                    "and PREFIX.png.")
     p.add_argument("test", choices=TESTS, help="the test to run")
     p.add_argument("--material", choices=("h3d", "elastic"), default="h3d",
                    help="constitutive law (default: h3d with the calibrated defaults)")
@@ -1036,8 +1037,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eps-max", type=float, default=0.25, help="final axial strain")
     p.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
     p.add_argument("--set", action="append", default=[], metavar="COMP=e:VAL|s:VAL",
-                   help="mixed: per component (xx yy zz yz xz xy) a strain increment per "
-                        "step (e) or a stress target (s); unset components: e:0")
+                   help="mixed: per component (xx yy zz yz xz xy; tensor components, "
+                        "compression positive) a strain increment per step (e) or a stress "
+                        "target in Pa reached at the last step (s); unset components: e:0")
     p.add_argument("--steps", type=int, default=100, help="mixed: number of steps")
     p.add_argument("--no-preload", action="store_true",
                    help="mixed: start from the unloaded state instead of p0")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -307,6 +308,9 @@ def run_triaxial(
     n_cells = spec.mesh.topology.index_map(3).size_global
     log(f"mesh {settings.mesh}: {n_cells} cells, {spec.V.dofmap.index_map.size_global * 3} dofs, "
         f"{comm.allreduce(op.n_owned_points)} quadrature points, {comm.size} rank(s)")
+    mesh_copy = out / Path(settings.mesh).name
+    if comm.rank == 0 and mesh_copy.resolve() != Path(settings.mesh).resolve():
+        shutil.copyfile(settings.mesh, mesh_copy)  # the mesh used, beside the results
     write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
                    material=material.describe(), mesh_sha256=_sha(settings.mesh),
                    cells=n_cells, **(metadata or {}))

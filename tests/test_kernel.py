@@ -10,9 +10,11 @@ from h3d_fenicsx.h3d import H3DMaterial
 from h3d_fenicsx.kernel_numpy import numpy_update
 from h3d_fenicsx.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.orientations import orientation_set
-from h3d_fenicsx.parameters import default_parameters
+from h3d_fenicsx.parameters import H3DParameters
 
-PAR = default_parameters()
+# A fixed set (the calibration's starting point), so that these numerical checks
+# do not move when the shipped defaults are recalibrated.
+PAR = H3DParameters(kn=1.5e5, kt_over_kn=0.5, phi_g=27.0, e0=0.53, r_g=3.0e-4)
 P0 = 200e3
 ISO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 
