@@ -149,7 +149,7 @@ def main(argv=None) -> int:
                   f"{100 * r.eps_a[np.argmax(r.q)]:.2f} %, q/p(24-25 %) "
                   f"{np.mean(r.q_over_p[r.eps_a >= 0.24 - 1e-12]):.3f} ({r.meta['wall']:.0f} s)",
                   flush=True)
-            r.to_csv(REPORT / f"orientation_reference_{axis}{tag}.csv")
+            r.to_csv(REPORT / f"orientation_reference_{axis}{tag}.csv", every=10)
 
         # 2. The candidates.
         rows, curves = [], {}

@@ -23,7 +23,7 @@ paper reports because its Table I is not available):
 Run (a couple of minutes on one core)::
 
     python demos/paper_figures.py                # writes demos/report/*.png, features.*
-    python demos/paper_figures.py --d-eps 2e-4   # quicker, coarser
+    python demos/paper_figures.py --substeps 5   # quicker, coarser
 
 Micro-level data come from :meth:`H3DMaterial.meso_state` (per meso-structure
 forces, distances, opening angles, status bits; layout in h3d_fenicsx/kernel.py).
@@ -89,10 +89,9 @@ def meso_stresses(material, state) -> np.ndarray:
     """Local meso-stresses (sigma_n, sigma_t, sigma_w) [K, 3] by eq. (17), N m, compression +."""
     ms = material.meso_state(state)
     out = np.zeros((ms["d1"].shape[1], 3))
-    for hexa, (d, n1, t1, n2, dd2, alpha, col) in enumerate(
-            (("d1", "n1", "t1", "n2", "d2", "alpha_a", 1), ("d3", "n3", "t3", "n4", "d4",
-                                                             "alpha_b", 2))):
-        del hexa
+    hexagons = (("d1", "n1", "t1", "n2", "d2", "alpha_a", 1),   # hexagon A: plane (n, t)
+                ("d3", "n3", "t3", "n4", "d4", "alpha_b", 2))   # hexagon B: plane (n, w)
+    for d, n1, t1, n2, dd2, alpha, col in hexagons:
         a = np.radians(ms[alpha][0])
         c, s = np.cos(a), np.sin(a)
         dd, nn, tt = ms[d][0], ms[n1][0], ms[t1][0]
@@ -321,7 +320,8 @@ def plot_diagnosis(res, material, diag_rows, hist_states, path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="The paper's figures (Fig. 10-12) and §6 check")
     ap.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
-    ap.add_argument("--substeps", type=int, default=5, help="kernel sub-steps per increment")
+    ap.add_argument("--substeps", type=int, default=20,
+                    help="kernel sub-steps per increment (20: integration within ~2 %%)")
     ap.add_argument("--orientations", default=None, help="orientation set (default: default)")
     args = ap.parse_args(argv)
     REPORT.mkdir(parents=True, exist_ok=True)
@@ -338,7 +338,8 @@ def main(argv=None) -> int:
         runs[p0, e0] = res
         if snaps:
             material, states = mat, st
-        res.to_csv(REPORT / f"drained_p{p0 / 1e3:.0f}_e{e0:.2f}.csv")
+        # every 10th step keeps the report small; drivers CLI/API write every step
+        res.to_csv(REPORT / f"drained_p{p0 / 1e3:.0f}_e{e0:.2f}.csv", every=10)
         s = summary(res)
         print(f"p0 {p0 / 1e3:.0f} kPa e0 {e0}: peak q {s['peak_q_kPa']:.0f} kPa at "
               f"{s['eps_peak_%']:.2f} %, q/p(24-25 %) {s['q_over_p_24_25']:.3f}, "

@@ -47,11 +47,14 @@ HERE = Path(__file__).resolve().parent
 MESHES = HERE.parent / "meshes"
 
 #: The default run and the --quick one (mesh, displacement degree, orientation
-#: set, axial strain increment in %, final strain in %).
-DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, orientations="default",
-                step=0.02, final_strain=25.0)
+#: set, kernel sub-steps, axial strain increment in %, final strain in %).
+#: The FE fidelity is coarser than the law's shipped one (turned:40x40x40+sym
+#: with 20 sub-steps per 1e-4, within 2 % of the fine reference at the material
+#: point), which costs about 300 times more per point: see README, "Fidelity".
+DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, orientations="turned:16x16x16+sym",
+                substeps=1, step=0.02, final_strain=25.0)
 QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:12x12x12+sym",
-             step=0.05, final_strain=15.0)
+             substeps=1, step=0.05, final_strain=15.0)
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:
@@ -77,8 +80,6 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--platens", choices=["smooth", "rough"], default="smooth")
     parser.add_argument("--degree", type=int, default=None,
                         help=f"displacement degree [default: {DEFAULTS['degree']}]")
-    parser.add_argument("--substeps", type=int, default=1,
-                        help="explicit sub-steps of the 3D-H law per load step")
     parser.add_argument("--write-every", type=int, default=25, help="fields every N steps")
     parser.add_argument("--output", type=Path, default=Path("results"), help="results folder")
     h3d_parameters.add_arguments(parser)
@@ -90,8 +91,9 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     for key in ("mesh", "degree", "step", "final_strain"):
         if getattr(args, key) is None:
             setattr(args, key, preset[key])
-    if args.h3d_orientations is None:
-        args.h3d_orientations = preset["orientations"]
+    for key in ("orientations", "substeps"):  # the FE fidelity, unless given
+        if getattr(args, f"h3d_{key}") is None:
+            setattr(args, f"h3d_{key}", preset[key])
     return args
 
 
@@ -103,9 +105,7 @@ def build_material(args, log):
     from h3d_fenicsx.h3d import H3DMaterial
 
     params = h3d_parameters.from_args(args)
-    if not (isinstance(args.substeps, int) and args.substeps >= 1):
-        raise ValueError(f"--substeps {args.substeps} is not allowed: it must be >= 1")
-    material = H3DMaterial(params, n_substeps=args.substeps)
+    material = H3DMaterial(params)
     if not args.p0 > 0:  # checked again by the settings; before the preload here
         raise ValueError(f"confining pressure p0 = {args.p0 * 1e3!r} Pa must be > 0")
     t0 = time.perf_counter()

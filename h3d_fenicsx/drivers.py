@@ -321,15 +321,22 @@ class PointResults:
         cols["cuts"] = self.cuts
         return cols
 
-    def to_csv(self, path) -> Path:
-        """Write the record as CSV (full precision, ``%.17g``); return the path."""
+    def to_csv(self, path, every: int = 1) -> Path:
+        """Write the record as CSV (full precision, ``%.17g``); return the path.
+
+        Args:
+            path: File to write (folders are created).
+            every: Write every N-th row only (the last row is always written).
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         cols = self.columns()
+        n = len(self.eps_a)
+        rows = sorted(set(range(0, n, _check_count("every", every))) | {n - 1})
         with path.open("w", newline="") as f:
             w = csv.writer(f)
             w.writerow(list(cols))
-            for i in range(len(self.eps_a)):
+            for i in rows:
                 w.writerow([_fmt(cols[c][i]) for c in cols])
         return path
 
@@ -339,7 +346,7 @@ class PointResults:
 
 
 def _fmt(v) -> str:
-    if isinstance(v, (int, np.integer)):
+    if isinstance(v, int | np.integer):
         return str(int(v))
     return f"{float(v):.17g}"
 
@@ -638,7 +645,7 @@ def _check_positive(name: str, value, unit: str = "") -> float:
 
 
 def _check_count(name: str, value) -> int:
-    if not (isinstance(value, (int, np.integer)) and value >= 1):
+    if not (isinstance(value, int | np.integer) and value >= 1):
         raise DriverError(f"{name} = {value!r} is not allowed: it must be an integer >= 1")
     return int(value)
 
@@ -1047,7 +1054,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, default=25, help="Newton iterations per attempt")
     p.add_argument("--shear", choices=("stress", "strain"), default="stress",
                    help="hold shear stresses (default) or shear strains at zero")
-    p.add_argument("--substeps", type=int, default=None, help="material sub-steps per step")
     p.add_argument("--progress", type=int, default=None, metavar="N",
                    help="print a progress line every N steps")
     p.add_argument("--out", default=None,
@@ -1089,7 +1095,7 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
         params = mods[0].from_args(args) if hasattr(mods[0], "from_args") else None
         material = make_h3d_material(params)
     opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
-                        progress_every=args.progress, n_substeps=args.substeps)
+                        progress_every=args.progress)  # sub-steps: --substeps (parameters)
     _check_axis(args.axis)
     if args.test == "mixed":
         control, values = _parse_sets(args.set)

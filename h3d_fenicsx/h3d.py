@@ -40,7 +40,8 @@ class H3DMaterial(Material):
         params: Validated parameters.
         orientations: Orientation set (default: ``orientation_set(params.orientations)``).
         event_mode: Flag buckling events instead of applying them (see the module doc).
-        n_substeps: Equal sub-steps per step (attribute, fixed by the caller for a step).
+        n_substeps: Equal sub-steps per step (attribute, fixed by the caller for a step);
+            default ``params.substeps``.
         event_tol: Relative band of the opening criterion.
 
     Raises:
@@ -63,7 +64,7 @@ class H3DMaterial(Material):
         params: H3DParameters,
         orientations: OrientationSet | None = None,
         event_mode: bool = True,
-        n_substeps: int = 1,
+        n_substeps: int | None = None,
         event_tol: float = 1e-12,
     ):
         if not isinstance(params, H3DParameters):
@@ -79,7 +80,7 @@ class H3DMaterial(Material):
         self.params = params
         self.orientations = oset
         self.event_mode = bool(event_mode)
-        self.n_substeps = n_substeps
+        self.n_substeps = params.substeps if n_substeps is None else n_substeps
         self.event_tol = float(event_tol)
         self.state_size = _k.NX + _k.NF * oset.size
         self._rot = oset.mandel_rotations()

@@ -39,7 +39,10 @@ import numpy as np
 
 #: Named sets. ``"default"`` is what the FE and the drivers use unless told otherwise.
 ALIASES = {
-    "default": "turned:16x16x16+sym",
+    # The cheapest set meeting, at 200 kPa on both axes, q within 2 % of a fine
+    # reference and one-step drops of q below 1 % (with 20 sub-steps per 1e-4);
+    # demos/report/README.md, section 2.
+    "default": "turned:40x40x40+sym",
     "paper": "product:8x8x8",
 }
 
@@ -204,16 +207,27 @@ def symmetry_group() -> list[tuple[np.ndarray, bool]]:
 
 
 def _match(p: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Index j with ``p[j] == q[i]`` (to ``tol``, max norm) for each i, or -1."""
+    """Index j with ``p[j] == q[i]`` (to ``tol``, max norm) for each i, or -1.
+
+    Near-linear: rotations are looked up by their entries rounded to a grid much
+    coarser than ``tol``; the few whose entries sit next to a grid line (so that
+    two equal rotations may round apart) are matched by brute force.
+    """
     a = p.reshape(len(p), 9)
     b = q.reshape(len(q), 9)
+    grid = 1e-6
+    table = {}
+    for j, key in enumerate(map(bytes, np.round(a / grid).astype(np.int64))):
+        table.setdefault(key, j)
     out = np.full(len(q), -1, dtype=np.int64)
-    for start in range(0, len(q), 2048):
-        blk = b[start:start + 2048]
-        # |a - b|^2 = 6 - 2 a.b for rotations (|P|_F^2 = 3)
-        j = np.argmax(blk @ a.T, axis=1)
-        ok = np.max(np.abs(a[j] - blk), axis=1) < tol
-        out[start:start + len(blk)] = np.where(ok, j, -1)
+    for i, key in enumerate(map(bytes, np.round(b / grid).astype(np.int64))):
+        j = table.get(key, -1)
+        if j >= 0 and np.max(np.abs(a[j] - b[i])) < tol:
+            out[i] = j
+    for i in np.flatnonzero(out < 0):
+        j = int(np.argmin(np.max(np.abs(a - b[i]), axis=1)))
+        if np.max(np.abs(a[j] - b[i])) < tol:
+            out[i] = j
     return out
 
 

@@ -139,6 +139,9 @@ class H3DParameters:
             ``"literal"`` (eq. 6 as printed).
         buckling: ``"meso"`` (default: the whole meso-structure buckles when one of
             its contacts opens) or ``"hexagon"`` (hexagons A and B separately).
+        substeps: Explicit sub-steps of the kernel per load step (>= 1), the
+            integration fidelity that goes with the orientation set (the shipped
+            set uses 20: see ``demos/report/README.md``, section 3).
         alpha0: Initial opening angle (deg), derived.
     """
 
@@ -151,6 +154,7 @@ class H3DParameters:
     orientations: str = "default"
     localisation: str = "normal"
     buckling: str = "meso"
+    substeps: int = 1
     alpha0: float = dataclasses.field(init=False)
 
     def __post_init__(self):
@@ -203,6 +207,12 @@ class H3DParameters:
             raise ValueError(
                 f"buckling = {self.buckling!r} is not allowed: it must be one of "
                 f"{', '.join(BUCKLINGS)}"
+            )
+        if isinstance(self.substeps, bool) or not (
+            isinstance(self.substeps, int) and self.substeps >= 1
+        ):
+            raise ValueError(
+                f"substeps = {self.substeps!r} is not allowed: it must be an integer >= 1"
             )
         for name, value in (("kn", kn), ("kt", kt), ("kt_over_kn", ratio), ("phi_g", phi),
                             ("r_g", r_g), ("e0", e0), ("alpha0", alpha0)):
@@ -302,6 +312,7 @@ _CLI = (
     ("--orientations", "orientations", str, "orientation set name, e.g. default, product:8x8x8"),
     ("--localisation", "localisation", str, "kinematic localisation: normal | literal"),
     ("--buckling", "buckling", str, "buckling rule: meso | hexagon"),
+    ("--substeps", "substeps", int, "explicit kernel sub-steps per load step"),
 )
 
 

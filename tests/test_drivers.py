@@ -323,9 +323,9 @@ def test_h3d_invariants_along_a_drained_path():
 
 
 #: Fidelity of the calibration (demos/report/README.md): default orientation set, axial
-#: increments of 1e-4 with 5 kernel sub-steps (the step-size study shows that one
-#: explicit sub-step per 1e-4 is not converged).
-CAL_D_EPS, CAL_NSUB = 1e-4, 5
+#: increments of 1e-4 with 20 kernel sub-steps (the step-size study shows that one
+#: explicit sub-step per 1e-4 is far from converged; 20 is within about 2 %).
+CAL_D_EPS, CAL_NSUB = 1e-4, 20
 
 
 def _q_over_p_window(res, lo=0.24, hi=0.25):

@@ -23,8 +23,12 @@ P0 = 200e3
 ORIENTATIONS = "turned:12x12x12+sym"
 
 
+def _params():
+    return default_parameters().with_overrides(orientations=ORIENTATIONS, substeps=1)
+
+
 def _material():
-    return H3DMaterial(default_parameters().with_overrides(orientations=ORIENTATIONS))
+    return H3DMaterial(_params())
 
 
 def _settings(mesh, out, **kw):
@@ -130,8 +134,7 @@ class FailsAboveStrain(H3DMaterial):
 
 
 def test_failed_step_restores_the_committed_state(comm, small_mesh, shared_tmp, material_point):
-    params = default_parameters().with_overrides(orientations=ORIENTATIONS)
-    material = FailsAboveStrain(params)
+    material = FailsAboveStrain(_params())
     spec = TriaxialSpecimen(comm, _settings(small_mesh, shared_tmp), material)
     op = spec.operator
     spec.pressure.value = P0
