@@ -61,6 +61,8 @@ from pathlib import Path
 
 import numpy as np
 
+from h3d_fenicsx import parameters as h3d_parameters
+from h3d_fenicsx.h3d import H3DMaterial
 from h3d_fenicsx.material import Material
 
 #: Loading axis name -> index of the axial normal component.
@@ -995,16 +997,7 @@ def plot_results(results: Sequence[PointResults], path, labels: Sequence[str] | 
 TESTS = ("isotropic", "drained", "undrained", "oedometric", "mixed")
 
 
-def _h3d_modules():
-    """The 3D-H parameter and material modules, or None if not available."""
-    try:
-        from h3d_fenicsx import h3d, parameters
-    except ImportError:
-        return None
-    return parameters, h3d
-
-
-def make_h3d_material(params=None, event_mode: bool = True, **kwargs):
+def make_h3d_material(params=None, event_mode: bool = True, **kwargs) -> H3DMaterial:
     """The 3D-H material (event mode on by default, for the drivers' event loop).
 
     Args:
@@ -1012,16 +1005,9 @@ def make_h3d_material(params=None, event_mode: bool = True, **kwargs):
         event_mode: Freeze the buckled set within a step and report events.
         **kwargs: Passed to ``H3DMaterial``.
     """
-    mods = _h3d_modules()
-    if mods is None:
-        raise DriverError("the 3D-H material (h3d_fenicsx.h3d) is not available")
-    parameters, h3d = mods
     if params is None:
-        params = parameters.default_parameters()
-    mat = h3d.H3DMaterial(params, **kwargs)
-    if hasattr(mat, "event_mode"):
-        mat.event_mode = bool(event_mode)
-    return mat
+        params = h3d_parameters.default_parameters()
+    return H3DMaterial(params, event_mode=event_mode, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -1059,9 +1045,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None,
                    help="output prefix: writes PREFIX.csv and PREFIX.png (default h3d-<test>)")
     p.add_argument("--no-png", action="store_true", help="do not write the PNG")
-    mods = _h3d_modules()
-    if mods is not None and hasattr(mods[0], "add_arguments"):
-        mods[0].add_arguments(p)
+    h3d_parameters.add_arguments(p)
     return p
 
 
@@ -1089,11 +1073,7 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
 
         material = LinearElastic(args.young, args.poisson)
     else:
-        mods = _h3d_modules()
-        if mods is None:
-            raise DriverError("--material h3d: the 3D-H material is not available")
-        params = mods[0].from_args(args) if hasattr(mods[0], "from_args") else None
-        material = make_h3d_material(params)
+        material = make_h3d_material(h3d_parameters.from_args(args))
     opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
                         progress_every=args.progress)  # sub-steps: --substeps (parameters)
     _check_axis(args.axis)

@@ -211,6 +211,56 @@ def _hex_stress_d(l1, d1, s, c, t1, kn, two_r, w, rd1, rs, rc, rt1, ds1, ds2):
                   - 4.0 * ((dt1 * d1 + t1 * dd1) * c * s + t1 * d1 * (dck * s + c * dsk)))
 
 
+@numba.njit(**_JIT_INLINE)
+def _opening(st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_tol,
+             hexagon_wise, event_mode):
+    """Opening check after a sub-step (a normal force would become <= 0, beyond the band).
+
+    Returns ``(st, alive_a, alive_b, gone)``: in event mode the opening hexagons are
+    only flagged (the buckled set stays frozen); otherwise they buckle now, and
+    ``gone`` tells that the whole meso-structure has (stop integrating it).
+    """
+    open_a = alive_a and (bad_a or two_r - d1 < open_tol
+                          or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
+    open_b = alive_b and (bad_b or two_r - d3 < open_tol
+                          or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
+    if not (open_a or open_b):
+        return st, alive_a, alive_b, False
+    if not hexagon_wise:
+        open_a = alive_a
+        open_b = alive_b
+    if event_mode:
+        if open_a:
+            st |= FLAG_A
+        if open_b:
+            st |= FLAG_B
+        return st, alive_a, alive_b, False
+    if open_a:
+        st |= BUCKLED_A
+        alive_a = False
+    if open_b:
+        st |= BUCKLED_B
+        alive_b = False
+    return st, alive_a, alive_b, not (alive_a or alive_b)
+
+
+@numba.njit(**_JIT_INLINE)
+def _store(state1, p, b, l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3, st):
+    """Write one meso-structure's trial state (layout: module docstring)."""
+    state1[p, b + L1] = l1
+    state1[p, b + L2] = l2
+    state1[p, b + L3] = l3
+    state1[p, b + D1] = d1
+    state1[p, b + SA] = sa
+    state1[p, b + CA] = ca
+    state1[p, b + T1] = t1
+    state1[p, b + D3] = d3
+    state1[p, b + SB] = sb
+    state1[p, b + CB] = cb
+    state1[p, b + T3] = t3
+    state1[p, b + ST] = float(st)
+
+
 @numba.njit(**_JIT)
 def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r, v0,
                   nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol):
@@ -342,45 +392,16 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
                         w[0, q] += w[11, q]
                         w[1, q] += w[12, q]
                         w[2, q] += w[13, q]
-                # opening check: a normal force would become <= 0 (beyond the band)
-                open_a = alive_a and (bad_a or two_r - d1 < open_tol
-                                      or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
-                open_b = alive_b and (bad_b or two_r - d3 < open_tol
-                                      or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
-                if open_a or open_b:
-                    if not hexagon_wise:
-                        open_a = alive_a
-                        open_b = alive_b
-                    if event_mode:  # flag only: the buckled set stays frozen
-                        if open_a:
-                            st |= FLAG_A
-                        if open_b:
-                            st |= FLAG_B
-                    else:
-                        if open_a:
-                            st |= BUCKLED_A
-                            alive_a = False
-                        if open_b:
-                            st |= BUCKLED_B
-                            alive_b = False
-                        if not (alive_a or alive_b):
-                            break
+                st, alive_a, alive_b, gone = _opening(
+                    st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_tol,
+                    hexagon_wise, event_mode)
+                if gone:
+                    break
             if alive_a and slide_a:
                 st |= SLIDE_A
             if alive_b and slide_b:
                 st |= SLIDE_B
-            state1[p, b + L1] = l1
-            state1[p, b + L2] = l2
-            state1[p, b + L3] = l3
-            state1[p, b + D1] = d1
-            state1[p, b + SA] = sa
-            state1[p, b + CA] = ca
-            state1[p, b + T1] = t1
-            state1[p, b + D3] = d3
-            state1[p, b + SB] = sb
-            state1[p, b + CB] = cb
-            state1[p, b + T3] = t3
-            state1[p, b + ST] = float(st)
+            _store(state1, p, b, l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3, st)
             # meso-stress (17), local frame, diagonal
             s1 = 0.0
             s2 = 0.0
@@ -633,45 +654,16 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                 l1u += dl1u
                 l2v += dl2v
                 l3v += dl3v
-                # opening check: a normal force would become <= 0 (beyond the band)
-                open_a = alive_a and (bad_a or two_r - d1 < open_tol
-                                      or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
-                open_b = alive_b and (bad_b or two_r - d3 < open_tol
-                                      or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
-                if open_a or open_b:
-                    if not hexagon_wise:
-                        open_a = alive_a
-                        open_b = alive_b
-                    if event_mode:  # flag only: the buckled set stays frozen
-                        if open_a:
-                            st |= FLAG_A
-                        if open_b:
-                            st |= FLAG_B
-                    else:
-                        if open_a:
-                            st |= BUCKLED_A
-                            alive_a = False
-                        if open_b:
-                            st |= BUCKLED_B
-                            alive_b = False
-                        if not (alive_a or alive_b):
-                            break
+                st, alive_a, alive_b, gone = _opening(
+                    st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_tol,
+                    hexagon_wise, event_mode)
+                if gone:
+                    break
             if alive_a and slide_a:
                 st |= SLIDE_A
             if alive_b and slide_b:
                 st |= SLIDE_B
-            state1[p, b + L1] = l1
-            state1[p, b + L2] = l2
-            state1[p, b + L3] = l3
-            state1[p, b + D1] = d1
-            state1[p, b + SA] = sa
-            state1[p, b + CA] = ca
-            state1[p, b + T1] = t1
-            state1[p, b + D3] = d3
-            state1[p, b + SB] = sb
-            state1[p, b + CB] = cb
-            state1[p, b + T3] = t3
-            state1[p, b + ST] = float(st)
+            _store(state1, p, b, l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3, st)
             s1 = 0.0
             s2 = 0.0
             s3 = 0.0

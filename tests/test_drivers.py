@@ -275,11 +275,8 @@ def test_event_loop_commits_and_reequilibrates():
 
 # -- the 3D-H law (when the kernel exists) -------------------------------------------------
 
-h3d_available = dr._h3d_modules() is not None
-needs_h3d = pytest.mark.skipif(not h3d_available, reason="h3d_fenicsx.h3d not available yet")
 
 
-@needs_h3d
 @pytest.mark.parametrize("axis", ["x1", "x3"])
 def test_h3d_drained_holds_lateral_stress(axis):
     mat = dr.make_h3d_material()
@@ -292,7 +289,6 @@ def test_h3d_drained_holds_lateral_stress(axis):
     np.testing.assert_allclose(np.diff(res.eps_a), 1e-4, rtol=1e-9)
 
 
-@needs_h3d
 def test_h3d_invariants_along_a_drained_path():
     """Compatibility (eq. 8) and Coulomb at every committed step (read via meso_state)."""
     mat = dr.make_h3d_material()
@@ -333,7 +329,6 @@ def _q_over_p_window(res, lo=0.24, hi=0.25):
     return float(np.mean(res.q_over_p[sel]))
 
 
-@needs_h3d
 @pytest.mark.slow
 def test_h3d_calibrated_defaults_peak_at_200kPa():
     mat = dr.make_h3d_material()
@@ -343,7 +338,6 @@ def test_h3d_calibrated_defaults_peak_at_200kPa():
     assert 0.04 <= eps_peak <= 0.06, eps_peak
 
 
-@needs_h3d
 @pytest.mark.slow
 @pytest.mark.parametrize("p0", [100e3, 200e3, 400e3])
 def test_h3d_calibrated_defaults_large_strain_ratio(p0):
@@ -353,7 +347,6 @@ def test_h3d_calibrated_defaults_large_strain_ratio(p0):
     assert abs(_q_over_p_window(res) - 1.25) <= 0.08, _q_over_p_window(res)
 
 
-@needs_h3d
 def test_h3d_cli_gives_the_python_numbers(tmp_path):
     out = tmp_path / "h3d"
     cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "h3d",
