@@ -44,14 +44,6 @@ def mandel_strain(u) -> ufl.core.expr.Expr:
     )
 
 
-def mandel_to_tensor(v) -> ufl.core.expr.Expr:
-    """The symmetric UFL tensor of a Mandel vector."""
-    s = 1.0 / _SQRT2
-    return ufl.as_matrix(
-        [[v[0], s * v[5], s * v[4]], [s * v[5], v[1], s * v[3]], [s * v[4], s * v[3], v[2]]]
-    )
-
-
 class MaterialOperator:
     """The stress of a batched material at the quadrature points of a mesh.
 
@@ -101,7 +93,6 @@ class MaterialOperator:
         self.stress = np.zeros((self.n_points, 6))
         self.tangent = np.zeros((self.n_points, 6, 6))
         self._stress_coefficients: list[fem.Function] = []
-        self.n_evaluations = 0
 
     # -- forms -----------------------------------------------------------------
     def replace_in(self, residual, jacobian):
@@ -135,7 +126,6 @@ class MaterialOperator:
         self.material.update(
             deps, self.state0, self.stress, self.tangent if with_tangent else None, self.state1
         )
-        self.n_evaluations += 1
 
     def _stress_impl(self, deps_eval):
         self._run_update(deps_eval, with_tangent=False)

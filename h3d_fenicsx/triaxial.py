@@ -28,6 +28,7 @@ a check.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import shutil
 import time
@@ -247,21 +248,19 @@ class TriaxialSpecimen:
         q = op.quantities()
         n_owned = op.n_owned_points
         out = {}
-        weights = self._point_volumes()
+        weights = self.point_volumes
         total = self.comm.allreduce(weights.sum(), op=MPI.SUM)
         for name, values in q.items():
             local = float((values[:n_owned] * weights).sum())
             out[name] = self.comm.allreduce(local, op=MPI.SUM) / total
         return out
 
-    def _point_volumes(self) -> np.ndarray:
-        if not hasattr(self, "_pv"):
-            f = fem.Function(self.operator.scalar_space)
-            v = ufl.TestFunction(self.operator.scalar_space)
-            vec = fem.assemble_vector(fem.form(v * self.operator.dx))
-            f.x.array[:] = vec.array
-            self._pv = f.x.array[: self.operator.n_owned_points].copy()
-        return self._pv
+    @functools.cached_property
+    def point_volumes(self) -> np.ndarray:
+        """Quadrature weight times Jacobian of each owned point: its share of the volume."""
+        v = ufl.TestFunction(self.operator.scalar_space)
+        vec = fem.assemble_vector(fem.form(v * self.operator.dx))
+        return vec.array[: self.operator.n_owned_points].copy()
 
 
 def run_triaxial(
@@ -293,7 +292,13 @@ def run_triaxial(
     Raises:
         StepFailure: The run collapsed; the outputs so far are written.
     """
-    from h3d_fenicsx.output import FieldWriter, HistoryWriter, plot_history, write_metadata
+    from h3d_fenicsx.output import (
+        FieldWriter,
+        HistoryWriter,
+        file_sha256,
+        plot_history,
+        write_metadata,
+    )
 
     log = log or (lambda *a, **k: None)
     settings.validate()
@@ -312,7 +317,7 @@ def run_triaxial(
     if comm.rank == 0 and mesh_copy.resolve() != Path(settings.mesh).resolve():
         shutil.copyfile(settings.mesh, mesh_copy)  # the mesh used, beside the results
     write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
-                   material=material.describe(), mesh_sha256=_sha(settings.mesh),
+                   material=material.describe(), mesh_sha256=file_sha256(settings.mesh),
                    cells=n_cells, **(metadata or {}))
 
     # Stage 1: isotropic compression.
@@ -407,9 +412,3 @@ def run_triaxial(
     if failure is not None:
         raise failure
     return {c: history.column(c) for c in columns}, spec, stepper
-
-
-def _sha(path) -> str:
-    from h3d_fenicsx.output import file_sha256
-
-    return file_sha256(path)
