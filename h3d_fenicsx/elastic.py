@@ -61,7 +61,9 @@ class LinearElastic(Material):
         if not (math.isfinite(young) and young > 0.0):
             raise ValueError(f"Young's modulus E = {young!r} Pa is not allowed: it must be > 0")
         if not (math.isfinite(poisson) and -1.0 < poisson < 0.5):
-            raise ValueError(f"Poisson's ratio nu = {poisson!r} is not allowed: it must be in (-1, 0.5)")
+            raise ValueError(
+                f"Poisson's ratio nu = {poisson!r} is not allowed: it must be in (-1, 0.5)"
+            )
         self.young = float(young)
         self.poisson = float(poisson)
         self.stiffness = elastic_stiffness(self.young, self.poisson)

@@ -24,7 +24,6 @@ Generate the stored meshes with ``python -m h3d_fenicsx.mesh`` (see ``--help``).
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 BOTTOM, TOP, LATERAL = 1, 2, 3

@@ -36,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 import ufl
-from dolfinx import fem, mesh as dmesh
+from dolfinx import fem
+from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from h3d_fenicsx.material import Material
