@@ -7,6 +7,8 @@ not installed, so the kernel and driver tests run on any Python with Numba.
 
 import gc
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -14,6 +16,14 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 MESHES = REPO / "meshes"
+
+
+def run_demo(output, *args, ranks=None, timeout=300):
+    """Run ``demos/triaxial.py`` in a subprocess (under ``mpirun -n ranks`` if given)."""
+    command = [sys.executable, str(REPO / "demos" / "triaxial.py"), "--output", str(output), *args]
+    if ranks is not None:
+        command = ["mpirun", "-n", str(ranks), *command]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture

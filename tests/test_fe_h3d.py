@@ -1,11 +1,9 @@
 """The 3D-H law in the FE solve: against the material point, across ranks, Newton, failures."""
 
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_demo
 
 dolfinx = pytest.importorskip("dolfinx")
 
@@ -17,7 +15,6 @@ from h3d_fenicsx.parameters import default_parameters  # noqa: E402
 from h3d_fenicsx.solver import LoadStepper  # noqa: E402
 from h3d_fenicsx.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
 P0 = 200e3
 #: A set fine enough to keep a load-carrying core to 10 % and cheap enough for tests.
 ORIENTATIONS = "turned:12x12x12+sym"
@@ -175,10 +172,7 @@ def test_demo_rejects_bad_input_before_the_mesh(args, message, tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("kn = 1.5e5\nkt_over_kn = 0.5\nphi_g = 27.0\ne0 = 1.5\nr_g = 3.0e-4\n")
     args = [str(bad) if a == "PARAMS" else a for a in args]
-    result = subprocess.run(
-        [sys.executable, str(REPO / "demos" / "triaxial.py"), "--output", str(tmp_path), *args],
-        capture_output=True, text=True, timeout=300,
-    )
+    result = run_demo(tmp_path, *args)
     assert result.returncode == 2, result.stdout + result.stderr
     assert message in result.stdout
     assert "cells" not in result.stdout  # failed before the mesh was read
@@ -186,11 +180,7 @@ def test_demo_rejects_bad_input_before_the_mesh(args, message, tmp_path):
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs mpirun itself")
 def test_quick_demo_under_mpirun(tmp_path):
-    result = subprocess.run(
-        ["mpirun", "-n", "2", sys.executable, str(REPO / "demos" / "triaxial.py"), "--quick",
-         "--final-strain", "3", "--output", str(tmp_path)],
-        capture_output=True, text=True, timeout=600,
-    )
+    result = run_demo(tmp_path, "--quick", "--final-strain", "3", ranks=2, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     history = np.genfromtxt(tmp_path / "history.csv", delimiter=",", names=True)
     assert np.isclose(history["eps_a"][-1], 0.03)

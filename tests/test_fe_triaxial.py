@@ -1,11 +1,9 @@
 """The FE triaxial test with the elastic reference law: exact answers, MPI, I/O, failures."""
 
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_demo
 
 dolfinx = pytest.importorskip("dolfinx")
 
@@ -17,7 +15,6 @@ from h3d_fenicsx.solver import LoadStepper, StepFailure  # noqa: E402
 from h3d_fenicsx.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
 
 E, NU, P0 = 40e6, 0.25, 150e3
-REPO = Path(__file__).resolve().parent.parent
 
 
 def _settings(mesh, out, **kw):
@@ -174,10 +171,6 @@ def test_bad_inputs_name_the_value(comm, small_mesh, shared_tmp):
     ],
 )
 def test_demo_rejects_bad_input(args, message, tmp_path):
-    result = subprocess.run(
-        [sys.executable, str(REPO / "demos" / "triaxial.py"), "--material", "elastic",
-         "--output", str(tmp_path), *args],
-        capture_output=True, text=True, timeout=300,
-    )
+    result = run_demo(tmp_path, "--material", "elastic", *args)
     assert result.returncode == 2, result.stdout + result.stderr
     assert message in result.stdout
