@@ -18,10 +18,10 @@ grid aligned with the loading axis whole classes go at once and q jumps. The
 ``turned`` sets (a product grid turned by a fixed generic rotation) keep exact
 isotropy and align no class with x1, x2 or x3 (see h3d_fenicsx.orientations).
 
-The step-size study then runs the chosen set with increments from 1e-3 to 1e-5
-and compares each with the 1e-5 run (and with the fine reference).
+The step-size study then runs the chosen set with increments from 2e-3 to 1e-5
+and compares each with the 1e-5 run.
 
-Run (about 10 minutes on one core; ``--quick`` for a smoke run)::
+Run (about 5 minutes on one core; ``--quick`` for a smoke run)::
 
     python demos/orientation_study.py            # writes demos/report/orientation_*.{csv,png}
 
@@ -30,8 +30,9 @@ Outputs: a table on stdout, ``demos/report/orientation_study[_nsubN].csv`` and `
 (demos/report/README.md) was made with::
 
     python demos/orientation_study.py --skip-steps                  # sets, 1 sub-step
-    python demos/orientation_study.py --skip-steps --substeps 5     # sets, 5 sub-steps
+    python demos/orientation_study.py --skip-sets --chosen default
     python demos/orientation_study.py --skip-sets --chosen turned:32x32x32+sym
+    python demos/orientation_study.py --fidelity turned:24x24x24+sym,turned:32x32x32+sym,default
 """
 
 from __future__ import annotations
@@ -129,6 +130,9 @@ def main(argv=None) -> int:
     ap.add_argument("--chosen", default=None, help="set for the step-size study (default: pick)")
     ap.add_argument("--skip-sets", action="store_true",
                     help="only the step-size study (of --chosen), no set study")
+    ap.add_argument("--fidelity", default=None, metavar="SET[,SET...]",
+                    help="only the fidelity study: these sets at increments 1e-4 to 1e-3 "
+                         "against the fine reference at 1e-4 (the FE demo's choice)")
     args = ap.parse_args(argv)
     REPORT.mkdir(parents=True, exist_ok=True)
     candidates, reference = (QUICK if args.quick else (CANDIDATES, REFERENCE))
@@ -136,6 +140,8 @@ def main(argv=None) -> int:
     tag = "" if args.substeps == 1 else f"_nsub{args.substeps}"  # output file suffix
     nsub = args.substeps
 
+    if args.fidelity:
+        return fidelity_study(args.fidelity.split(","), reference, axes)
     if args.skip_sets:
         chosen = args.chosen or "default"
     else:
@@ -193,11 +199,11 @@ def main(argv=None) -> int:
 
     # 4. Step-size study with the chosen set (both axes), against its own finest run.
     if not args.skip_steps:
-        # (axial increment, kernel sub-steps per increment); the last one is the finest
-        # (5e-6 per sub-step). Sub-steps refine the explicit integration only; smaller
+        # (axial increment, kernel sub-steps per increment); the last one is the finest.
+        # Sub-steps refine the kernel integration within an increment only; smaller
         # increments also refine the event detection and the Newton/event loop.
-        configs = [(1e-3, 1), (5e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 2), (1e-4, 5),
-                   (1e-4, 10), (5e-5, 1), (2e-5, 1), (1e-5, 1), (1e-4, 20)]
+        configs = [(2e-3, 1), (1e-3, 1), (5e-4, 1), (2e-4, 1), (1e-4, 1), (1e-4, 5),
+                   (5e-5, 1), (2e-5, 1), (1e-5, 1)]
         if args.quick:
             configs = [(1e-3, 1), (2e-4, 1), (1e-4, 1), (1e-4, 4), (5e-5, 1)]
         srows, scurves = [], {}
@@ -220,6 +226,31 @@ def main(argv=None) -> int:
         stag = chosen.replace(":", "_").replace("+", "_")  # file-name friendly set name
         _write_csv(REPORT / f"step_study_{stag}.csv", srows)
         _plot_steps(srows, scurves, chosen, REPORT / f"step_study_{stag}.png")
+    return 0
+
+
+def fidelity_study(sets, reference, axes,
+                   increments=(1e-4, 2e-4, 5e-4, 1e-3)) -> int:
+    """Each set at each increment (one sub-step) against the reference at 1e-4.
+
+    Answers "which set and which increment keep the material point within 2 % of the
+    fine reference"; writes ``fidelity_study.csv``.
+    """
+    rows = []
+    print(f"{'set':24s} {'d_eps':>7s} {'axis':>4s} {'err_q %':>8s} {'<=5%':>6s} "
+          f"{'err_ev %':>9s} {'drop %':>7s} {'time s':>7s}")
+    for axis in axes:
+        ref = run(reference, axis, 1e-4)
+        for name in sets:
+            for d in increments:
+                res = run(name, axis, d)
+                m = compare(res, ref)
+                rows.append({"set": name, "d_eps": d, "axis": axis, **m,
+                             "time_s": res.meta["wall"]})
+                print(f"{name:24s} {d:7.0e} {axis:>4s} {100 * m['err_q']:8.2f} "
+                      f"{100 * m['err_q_5']:6.2f} {100 * m['err_ev']:9.3f} "
+                      f"{100 * m['drop']:7.2f} {res.meta['wall']:7.1f}", flush=True)
+    _write_csv(REPORT / "fidelity_study.csv", rows)
     return 0
 
 

@@ -23,7 +23,7 @@ paper reports because its Table I is not available):
 Run (a couple of minutes on one core)::
 
     python demos/paper_figures.py                # writes demos/report/*.png, features.*
-    python demos/paper_figures.py --substeps 5   # quicker, coarser
+    python demos/paper_figures.py --d-eps 5e-4   # quicker, coarser
 
 Micro-level data come from :meth:`H3DMaterial.meso_state` (per meso-structure
 forces, distances, opening angles, status bits; layout in h3d_fenicsx/kernel.py).
@@ -208,9 +208,17 @@ def summary(res) -> dict[str, float]:
 
 
 def sliding_of_survivors(res, i) -> float:
-    """Sliding fraction among the non-buckled meso-structures at record ``i``."""
-    alive = 1.0 - float(res.quantities["buckled_fraction"][i])
-    return float(res.quantities["sliding_fraction"][i]) / max(alive, 1e-300)
+    """Sliding fraction among the non-buckled meso-structures under loading, near ``i``.
+
+    Taken at the first record from ``i`` on without a buckling event: after an event
+    the re-equilibration at fixed axial strain unloads most survivors elastically, so
+    an event step's sliding bits (those of its last kernel call) describe that
+    unloading, not the loading.
+    """
+    quiet = np.flatnonzero(res.events[i:] == 0)
+    j = i + int(quiet[0]) if quiet.size else i
+    alive = 1.0 - float(res.quantities["buckled_fraction"][j])
+    return float(res.quantities["sliding_fraction"][j]) / max(alive, 1e-300)
 
 
 # -- plots --------------------------------------------------------------------------------------
@@ -320,8 +328,8 @@ def plot_diagnosis(res, material, diag_rows, hist_states, path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="The paper's figures (Fig. 10-12) and §6 check")
     ap.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
-    ap.add_argument("--substeps", type=int, default=20,
-                    help="kernel sub-steps per increment (20: integration within ~2 %%)")
+    ap.add_argument("--substeps", type=int, default=1,
+                    help="kernel sub-steps per increment (1: the implicit sub-step is converged)")
     ap.add_argument("--orientations", default=None, help="orientation set (default: default)")
     args = ap.parse_args(argv)
     REPORT.mkdir(parents=True, exist_ok=True)
@@ -433,7 +441,7 @@ def main(argv=None) -> int:
          + " -- buckling starts from the LATERAL directions; the survivors form a shrinking "
            "cone around the axis", False),
         ("more than 20 % sliding meso-structures outside the buckled region",
-         "sliding fraction of the survivors: " + "; ".join(
+         "sliding fraction of the survivors (first step without an event from): " + "; ".join(
              f"{100 * e:g} %: {100 * sliding_of_survivors(ref, k[round(e, 6)]):.0f} %"
              for e in (0.01, 0.05, 0.10) if round(e, 6) in k),
          all(sliding_of_survivors(ref, k[round(e, 6)]) > 0.2 for e in (0.01, 0.05, 0.10))),

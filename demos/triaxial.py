@@ -46,15 +46,15 @@ from h3d_fenicsx.triaxial import TriaxialSettings, run_triaxial
 HERE = Path(__file__).resolve().parent
 MESHES = HERE.parent / "meshes"
 
-#: The default run and the --quick one (mesh, displacement degree, orientation
-#: set, kernel sub-steps, axial strain increment in %, final strain in %).
-#: The FE fidelity is coarser than the law's shipped one (turned:40x40x40+sym
-#: with 20 sub-steps per 1e-4, within 2 % of the fine reference at the material
-#: point), which costs about 300 times more per point: see README, "Fidelity".
-DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, orientations="turned:16x16x16+sym",
-                substeps=1, step=0.02, final_strain=25.0)
-QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:12x12x12+sym",
-             substeps=1, step=0.05, final_strain=15.0)
+#: The default run and the --quick one (mesh, displacement degree, axial strain
+#: increment in %, final strain in %; --quick also a coarser orientation set, within
+#: about 7 % of the fine reference at the material point). The
+#: default run uses the law's shipped fidelity (turned:40x40x40+sym, one implicit
+#: sub-step): with 0.1 % increments the material-point response is within 1.5 % of
+#: the fine reference along the whole curve (README, "Fidelity").
+DEFAULTS = dict(mesh=MESHES / "cylinder_n3.msh", degree=1, step=0.1, final_strain=25.0)
+QUICK = dict(mesh=MESHES / "cylinder_n2.msh", degree=1, orientations="turned:16x16x16+sym",
+             substeps=1, step=0.1, final_strain=25.0)
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:
@@ -91,8 +91,8 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     for key in ("mesh", "degree", "step", "final_strain"):
         if getattr(args, key) is None:
             setattr(args, key, preset[key])
-    for key in ("orientations", "substeps"):  # the FE fidelity, unless given
-        if getattr(args, f"h3d_{key}") is None:
+    for key in ("orientations", "substeps"):  # --quick: its fidelity, unless given
+        if key in preset and getattr(args, f"h3d_{key}") is None:
             setattr(args, f"h3d_{key}", preset[key])
     return args
 
@@ -162,8 +162,13 @@ def main(argv=None) -> int:
     t = specimen.timers
     log(f"done in {total:.1f} s: {len(history['step']) - 1} steps, {stepper.n_failures} cut-backs, "
         f"{int(history['events'].sum())} buckling events committed")
-    log("time (rank 0): " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items())
-        + " (the event loop includes its own constitutive updates, assembly and solves)")
+    # The first three cover the whole run, event loop included; the rest is mesh and
+    # material setup, state copies (commit/revert), event commits and output.
+    parts = {k: t.get(k, 0.0) for k in ("constitutive", "assembly", "linear solve and other")}
+    parts["setup, state bookkeeping and output"] = total - sum(parts.values())
+    log("time (rank 0): " + ", ".join(f"{k} {v:.1f} s" for k, v in parts.items())
+        + f"; the event loop took {t.get('event loop', 0.0):.1f} s of the total (its "
+        "constitutive updates, assembly and solves included)")
     log(f"results in {settings.output}/: history.csv, history.png, fields.xdmf, run.json")
     return 0
 

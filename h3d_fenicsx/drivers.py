@@ -182,7 +182,7 @@ class DriverOptions:
         progress_every: Print a progress line to stderr every N steps (None:
             silent).
         n_substeps: If given, set ``material.n_substeps`` before the run (the
-            number of explicit sub-steps per step, fixed for the whole step).
+            number of kernel sub-steps per step, fixed for the whole step).
         on_step: Called as ``on_step(step, driver)`` after every recorded step
             (step 0 = the starting state), e.g. to keep snapshots of the state.
         axisymmetric: Tie the two lateral strains together (one unknown, their

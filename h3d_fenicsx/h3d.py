@@ -193,37 +193,33 @@ class H3DMaterial(Material):
         ``volumetric_strain`` the trace of the total strain, tension positive (= -eps_v);
         ``buckled_fraction`` weighted fraction of buckled hexagons (= of meso-structures
         with ``meso`` buckling); ``sliding_fraction`` weighted fraction of meso-structures
-        with a sliding hexagon in the last sub-step; ``flagged_fraction`` weighted fraction
-        with a pending event; ``mean_alpha_a``/``_b`` weighted mean opening angle (deg) of
-        the non-buckled hexagons A/B (symmetrised between A and B for sets reduced with
-        A/B-swapping copies, so that they equal the full set's averages).
+        with a sliding hexagon in the last sub-step of the last call (in a load step with
+        buckling events that is the re-equilibration at fixed load, which unloads most
+        survivors elastically: such steps show few sliding contacts); ``flagged_fraction``
+        weighted fraction with a pending event; ``mean_alpha_a``/``_b`` weighted mean
+        opening angle (deg) of the non-buckled hexagons A/B (symmetrised between A and B
+        for sets reduced with A/B-swapping copies, so that they equal the full set's
+        averages).
         """
-        w = self._w
+        state = np.ascontiguousarray(state, dtype=np.float64)
         eps_v = state[:, 0]
-        ms = self.meso_state(state)
-        ba, bb = ms["buckled_a"], ms["buckled_b"]
-        out = {
+        stats = np.empty((state.shape[0], 5))
+        _k.fractions_kernel(state, self._w, self.orientations.swaps_ab, stats)
+        return {
             "void_ratio": (1.0 + self.params.e0) * np.exp(-eps_v) - 1.0,
             "volumetric_strain": -eps_v,
-            "buckled_fraction": (ba.astype(float) + bb) @ w / 2.0,
-            "sliding_fraction": (ms["sliding_a"] | ms["sliding_b"]) @ w.astype(float),
-            "flagged_fraction": (ms["flagged_a"] | ms["flagged_b"]) @ w.astype(float),
+            "buckled_fraction": stats[:, 0],
+            "sliding_fraction": stats[:, 1],
+            "flagged_fraction": stats[:, 2],
+            "mean_alpha_a": stats[:, 3],
+            "mean_alpha_b": stats[:, 4],
         }
-        wa, wb = (~ba) * w, (~bb) * w
-        sa, sb = (wa * ms["alpha_a"]).sum(1), (wb * ms["alpha_b"]).sum(1)
-        na, nb = wa.sum(1), wb.sum(1)
-        if self.orientations.swaps_ab:
-            sa = sb = sa + sb
-            na = nb = na + nb
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out["mean_alpha_a"] = np.where(na > 0, sa / np.where(na > 0, na, 1.0), np.nan)
-            out["mean_alpha_b"] = np.where(nb > 0, sb / np.where(nb > 0, nb, 1.0), np.nan)
-        return out
 
     def pending_events(self, state: np.ndarray) -> np.ndarray:
         """Number of flagged meso-structures (not yet committed) per point."""
-        st = self._meso(state)[..., _k.ST].astype(np.int64)
-        return np.count_nonzero(st & (_k.FLAG_A | _k.FLAG_B), axis=1).astype(np.int64)
+        counts = np.zeros(state.shape[0], dtype=np.int64)
+        _k.pending_kernel(np.ascontiguousarray(state, dtype=np.float64), counts)
+        return counts
 
     def commit_events(self, state: np.ndarray) -> int:
         """Buckle every flagged hexagon of ``state`` in place, clear the flags.
@@ -231,19 +227,10 @@ class H3DMaterial(Material):
         Deterministic: depends only on the flags written by ``update``. Idempotent:
         a second call finds no flags. Returns the number of meso-structures committed.
         """
-        m = self._meso(state)
-        if not np.shares_memory(m, state):
+        if not (isinstance(state, np.ndarray) and state.dtype == np.float64
+                and state.flags.c_contiguous and state.ndim == 2):
             raise ValueError("state must be a C-contiguous float64 array (committed in place)")
-        st = m[..., _k.ST].astype(np.int64)
-        flags = st & (_k.FLAG_A | _k.FLAG_B)
-        count = int(np.count_nonzero(flags))
-        if count:
-            st = (st | (flags >> 2)) & ~(_k.FLAG_A | _k.FLAG_B)
-            # a buckled hexagon no longer slides
-            st &= ~np.where(st & _k.BUCKLED_A, _k.SLIDE_A, 0) & ~np.where(
-                st & _k.BUCKLED_B, _k.SLIDE_B, 0)
-            m[..., _k.ST] = st.astype(np.float64)
-        return count
+        return int(_k.commit_kernel(state, np.zeros(state.shape[0], dtype=np.int64)))
 
     def describe(self) -> dict:
         d = {"material": "h3d", **self.params.to_dict(), "alpha0": self.params.alpha0}

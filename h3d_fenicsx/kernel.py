@@ -29,23 +29,32 @@ Status bits: 1/2 hexagon A/B buckled, 4/8 A/B flagged (would buckle, event mode)
 16/32 A/B sliding (contact 1/3 plastic in the last sub-step of the step). With
 ``meso`` buckling both hexagons always get the same buckled and flagged bits.
 
-Integration of one sub-step of a hexagon (A shown; B is the same with l3, d3, T3):
-    1. elastic trial: solve the 3x3 system (11) with A_1 = 0, B_1 = kt d1 (eq. A4);
-       it reduces to a 2x2 system after adding rows 1 and 3 (d d2 eliminated);
-    2. Coulomb check on the trial forces, |T1 + kt d1 dalpha| <= tan(phi_g) (N1 - kn dd1);
-    3. if violated: xi = sign of the trial tangential force, re-solve (11) with
-       A_1 = kn xi tan(phi_g), B_1 = 0 and put T1 back on the cone, T1 = xi tan(phi_g) N1
-       (the role of C_1 in eq. A4);
-    4. d1 += dd1; then sA, cA and d2 from the new branch vector (compatibility exact);
-       the balance row (9c) with G2 = T1, ``N2 = N1 cos a + T1 (1 + sin a)``, holds to
-       first order in the increment (explicit update).
+Integration of one sub-step of a hexagon (A shown; B is the same with l3, d3, T3). The
+branch vector at the end of the sub-step is known (kinematic localisation); the
+unknown is d1 there, x. Compatibility (eq. 8) gives sin(alpha) = l2 / (2 x) and
+d2 = l1 - 2 x cos(alpha), the contact law (A2) the normal forces, and x solves the
+balance row (9c) with G2 = T1, ``N2 = N1 cos(alpha) + T1 (1 + sin(alpha))``, exactly
+(implicit sub-step; see :func:`_balance`):
+    1. elastic trial: T1 = T1_0 + kt d1 sin(alpha - alpha_0) (A_1 = 0, B_1 = kt d1 of
+       eq. A4, the rotation measured by its sine); Newton on (9c) from the explicit
+       predictor of the 3x3 system (11) (second-order accurate, so about two
+       iterations);
+    2. Coulomb check on the trial forces, |T1| <= tan(phi_g) N1;
+    3. if violated: xi = sign of the trial tangential force, T1 = xi tan(phi_g) N1 on
+       the cone (A_1 = kn xi tan(phi_g), B_1 = 0, the role of C_1 in eq. A4) and (9c)
+       solved again.
+An explicit update of (11) instead lets (9c) drift at first order: N2 is a small
+difference of large terms, and with one sub-step per 1e-4 axial strain its median error
+was 18-20 %, which moved the post-peak curve by about 16 % of the peak (report,
+section 3). With the implicit sub-step one sub-step per increment is converged.
 
 Tangent (``with_tangent``): forward-mode differentiation. Every state variable carries
 its 6 derivatives with respect to the step's compression-positive Mandel increment,
 propagated through each sub-step along the branch taken (elastic or plastic, xi
-fixed), including the dependence of dl_i on the current l_i, then through the
-meso-stress (17), the average (16) and the volume V_m = V_d12(alpha0) J,
-J = exp(-eps_v): d(1/V_m)/d ec_q = 1/V_m for q < 3. It is the exact derivative of the
+fixed) by the implicit function theorem on (9c) (:func:`_hex_dir`), including the
+dependence of dl_i on the current l_i, then through the meso-stress (17), the average
+(16) and the volume V_m = V_d12(alpha0) J, J = exp(-eps_v): d(1/V_m)/d ec_q = 1/V_m for
+q < 3. It is the exact derivative of the
 returned stress within a regime (fixed sliding and buckling pattern). The fast kernel of
 the normal projection, :func:`update_kernel_normal`, carries the same derivatives as
 scalars with respect to the local normal strains (see there); the general
@@ -84,98 +93,147 @@ def to_meso_sign(x):
     return -x
 
 
-@numba.njit(**_JIT)
-def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
-    """One explicit sub-step of a hexagon, values only; returns (d1, s, c, T1, sliding, bad)."""
-    n1 = kn * (two_r - d1)
-    f2 = n1 * s - t1 * c  # eq. (9b)
-    # elastic trial: (11) with A = 0, B = kt d1; rows 1 + 3 eliminate dd2
-    fp = (f2 - kt * d1 * (1.0 + s)) / kn
-    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp  # |D| of App. B
-    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
-    dal = (3.0 * c * dl2 - 2.0 * s * dl1) / det
-    tt = t1 + kt * d1 * dal
-    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
-    if slide:
-        xi = 1.0 if tt >= 0.0 else -1.0
-        ap = xi * mu * (1.0 + s)  # A (1 + sin a) / kn
-        fp = f2 / kn
-        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
-        d1n = d1 + (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
-        t1n = xi * mu * kn * (two_r - d1n)  # back on the cone
-    else:
-        d1n = d1 + dd1
-        t1n = tt
-    sn = (l2 + dl2) / (2.0 * d1n)
-    q = 1.0 - sn * sn
-    bad = q <= 0.0  # geometric limit alpha >= 90 deg: treated as an opening
-    if bad:
-        q = 1e-300
-    return d1n, sn, math.sqrt(q), t1n, slide, bad
+#: Newton on the balance row stops when the correction of d1 is below this times 2 r_g
+#: (about 50 ulps: the force error is then below 1e-10 of the contact forces).
+BALANCE_TOL = 1e-14
+#: Newton iterations allowed per hexagon and sub-step (2 are typical: the explicit
+#: predictor is second-order accurate from a balanced state). If the tolerance is not
+#: met by then but the correction has stagnated at round-off (below 100 BALANCE_TOL),
+#: the iterate is accepted; otherwise the result is NaN.
+BALANCE_MAXIT = 25
 
 
-@numba.njit(**_JIT)
-def _hex_step_d(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, w, rl2, rdl2, rd1, rs, rc, rt1):
-    """As :func:`_hex_step`, and propagates the derivative rows of ``w`` in place.
+@numba.njit(**_JIT_INLINE)
+def _balance(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
+    """Balance row (9c) at the end of a sub-step as a function of x = d1 there.
 
-    Reads rows 0 (l1), ``rl2``, 11 (dl1), ``rdl2``; overwrites ``rd1, rs, rc, rt1``.
+    With s' = l2'/(2 x), c' = sqrt(1 - s'^2) (compatibility, eq. 8), d2' = l1' - 2 x c',
+    N1' = kn (2 r - x), N2' = kn (2 r - d2') (eq. A2) and T1' = T1 + kt d1 sin(alpha' -
+    alpha) (elastic: the rotation increment measured by its sine, exact to third order)
+    or xi tan(phi_g) N1' (sliding), the residual is
+    ``R = N2' - N1' c' - T1' (1 + s') = kn (2 r - l1') + kn c' (3 x - 2 r) - T1' (1 + s')``.
+    Returns ``(R, dR/dx, s', c', T1', dT1'/dx, bad)``; ``bad`` = geometric limit s' >= 1.
     """
-    n1 = kn * (two_r - d1)
-    f2 = n1 * s - t1 * c
-    fp = (f2 - kt * d1 * (1.0 + s)) / kn
-    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp
-    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
-    dal = (3.0 * c * dl2 - 2.0 * s * dl1) / det
-    tt = t1 + kt * d1 * dal
-    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
-    xi = 1.0 if tt >= 0.0 else -1.0
-    ap = 0.0
-    if slide:
-        ap = xi * mu * (1.0 + s)
-        fp = f2 / kn
-        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
-        dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
-    d1n = d1 + dd1
-    t1n = xi * mu * kn * (two_r - d1n) if slide else tt
-    l2n = l2 + dl2
-    sn = l2n / (2.0 * d1n)
+    sn = 0.5 * l2n / x
     q = 1.0 - sn * sn
-    bad = q <= 0.0
-    if bad:
-        q = 1e-300
+    if q <= 0.0:
+        return 0.0, 1.0, sn, 0.0, t1, 0.0, True
     cn = math.sqrt(q)
-    xnum = 2.0 * d1 * s - fp
-    for k in range(6):
-        dd1_ = w[rd1, k]
-        ds_ = w[rs, k]
-        dc_ = w[rc, k]
-        dt1_ = w[rt1, k]
-        ddl1 = w[11, k]
-        ddl2 = w[rdl2, k]
-        df2 = -kn * dd1_ * s + n1 * ds_ - dt1_ * c - t1 * dc_
-        if slide:
-            dfp = df2 / kn
-            dap = xi * mu * ds_
-            ddet = (2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
-                    + 2.0 * ((dd1_ * c + d1 * dc_) * ap + d1 * c * dap))
-        else:
-            dfp = (df2 - kt * (dd1_ * (1.0 + s) + d1 * ds_)) / kn
-            ddet = 2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
-        dnum = (2.0 * (dd1_ * c + d1 * dc_) * dl1 + 2.0 * d1 * c * ddl1
-                + (2.0 * (dd1_ * s + d1 * ds_) - dfp) * dl2 + xnum * ddl2)
-        dd1n = dd1_ + (dnum - dd1 * ddet) / det
-        if slide:
-            dt1n = -xi * mu * kn * dd1n
-        else:
-            dnuma = 3.0 * (dc_ * dl2 + c * ddl2) - 2.0 * (ds_ * dl1 + s * ddl1)
-            ddal = (dnuma - dal * ddet) / det
-            dt1n = dt1_ + kt * (dd1_ * dal + d1 * ddal)
-        dsn = (w[rl2, k] + ddl2 - 2.0 * sn * dd1n) / (2.0 * d1n)
-        w[rd1, k] = dd1n
-        w[rs, k] = dsn
-        w[rc, k] = -sn * dsn / cn
-        w[rt1, k] = dt1n
-    return d1n, sn, cn, t1n, slide, bad
+    if slide:
+        tn = xi * mu * kn * (two_r - x)
+        tx = -xi * mu * kn
+    else:
+        tn = t1 + kt * d1 * (sn * c - cn * s)
+        tx = -kt * d1 * sn * (c + s * sn / cn) / x
+    r = kn * (two_r - l1n) + kn * cn * (3.0 * x - two_r) - tn * (1.0 + sn)
+    rx = kn * (3.0 * cn + (3.0 * x - two_r) * sn * sn / (cn * x)) - tx * (1.0 + sn) + tn * sn / x
+    return r, rx, sn, cn, tn, tx, False
+
+
+@numba.njit(**_JIT_INLINE)
+def _solve_balance(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
+    """Newton on :func:`_balance` from the predictor ``x``.
+
+    Returns ``(x, s', c', T1', dT1'/dx, dR/dx, bad)`` at the last iterate, whose
+    correction was below ``BALANCE_TOL 2 r_g`` (the correction is not applied, so that
+    the returned values belong to one x); NaN if Newton does not converge (the
+    caller's step then fails and is cut back).
+    """
+    tol = BALANCE_TOL * two_r
+    for it in range(BALANCE_MAXIT):
+        r, rx, sn, cn, tn, tx, bad = _balance(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r,
+                                              slide, xi)
+        if bad:
+            return x, sn, cn, tn, tx, rx, True
+        dx = -r / rx
+        if abs(dx) <= tol or (it == BALANCE_MAXIT - 1 and abs(dx) <= 100.0 * tol):
+            return x, sn, cn, tn, tx, rx, False
+        x += dx
+    return math.nan, math.nan, math.nan, math.nan, 0.0, 1.0, False
+
+
+@numba.njit(**_JIT_INLINE)
+def _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
+    """Explicit first-order d1 at the end of the sub-step: the 3x3 system (11), App. B.
+
+    Elastic: A_1 = 0, B_1 = kt d1; sliding: A_1 = kn xi tan(phi_g), B_1 = 0 (eq. A4);
+    rows 1 + 3 of (11) eliminate dd2.
+    """
+    f2 = kn * (two_r - d1) * s - t1 * c  # eq. (9b)
+    if slide:
+        fp = f2 / kn
+        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * xi * mu * (1.0 + s) - 2.0 * s * fp
+    else:
+        fp = (f2 - kt * d1 * (1.0 + s)) / kn
+        det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp  # |D| of App. B
+    return d1 + (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
+
+
+@numba.njit(**_JIT_INLINE)
+def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
+    """One implicit sub-step of a hexagon (module docstring, steps 1-4).
+
+    Returns ``(d1, s, c, T1, sliding, bad, xi, dR/dx, dT1/dx)`` at the end of the
+    sub-step; the last three feed :func:`_hex_dir`. If the geometric limit is hit
+    (``bad``), the explicit values are returned (the hexagon opens in any case).
+    """
+    l1n = l1 + dl1
+    l2n = l2 + dl2
+    x0 = _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
+    x, sn, cn, tn, tx, rx, bad = _solve_balance(x0, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r,
+                                                False, 0.0)
+    xi = 0.0
+    slide = not bad and abs(tn) > mu * kn * (two_r - x)  # Coulomb check on the trial
+    if slide:
+        xi = 1.0 if tn >= 0.0 else -1.0
+        x0 = _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, True, xi)
+        x, sn, cn, tn, tx, rx, bad = _solve_balance(x0, l1n, l2n, d1, s, c, t1, kn, kt, mu,
+                                                    two_r, True, xi)
+    if bad:
+        x = x0
+        sn = 0.5 * l2n / x
+        cn = math.sqrt(max(1.0 - sn * sn, 1e-300))
+        tn = xi * mu * kn * (two_r - x) if slide else t1
+    return x, sn, cn, tn, slide, bad, xi, rx, tx
+
+
+@numba.njit(**_JIT_INLINE)
+def _hex_dir(slide, x, sn, cn, tn, rx, tx, d1, s, c, kn, kt, two_r, dl1n, dl2n, dd1, ds, dc,
+             dt1):
+    """Forward derivative of :func:`_hex_step` along one direction (implicit function).
+
+    Inputs: the directional derivatives of the end-of-sub-step branch lengths
+    (``dl1n``, ``dl2n``) and of the start state (``dd1, ds, dc, dt1``). Returns those of
+    (d1, s, c, T1) at the end: dx = -(dR at fixed x) / (dR/dx), then s', c', T1'.
+    """
+    dsx = 0.5 * dl2n / x  # d s' at fixed x
+    dcx = -sn * dsx / cn
+    if slide:
+        dtx = 0.0
+    else:
+        dtx = dt1 + kt * (dd1 * (sn * c - cn * s) + d1 * (c * dsx + sn * dc - s * dcx - cn * ds))
+    drx = -kn * dl1n + kn * (3.0 * x - two_r) * dcx - dtx * (1.0 + sn) - tn * dsx
+    dx = -drx / rx
+    dsn = dsx - sn * dx / x
+    return dx, dsn, -sn * dsn / cn, dtx + tx * dx
+
+
+@numba.njit(**_JIT)
+def _hex_step_rows(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, with_tangent, w, rl2,
+                   rdl2, rd1, rs, rc, rt1):
+    """:func:`_hex_step`, and (``with_tangent``) the derivative rows of ``w`` in place.
+
+    ``w`` rows (general kernel): 0 l1, ``rl2`` l2, 11 dl1, ``rdl2`` dl2 (read), and
+    ``rd1, rs, rc, rt1`` the hexagon's d1, s, c, T1 (overwritten), six directions each.
+    """
+    x, sn, cn, tn, slide, bad, _, rx, tx = _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt,
+                                                    mu, two_r)
+    if with_tangent:
+        for k in range(6):
+            w[rd1, k], w[rs, k], w[rc, k], w[rt1, k] = _hex_dir(
+                slide, x, sn, cn, tn, rx, tx, d1, s, c, kn, kt, two_r, w[0, k] + w[11, k],
+                w[rl2, k] + w[rdl2, k], w[rd1, k], w[rs, k], w[rc, k], w[rt1, k])
+    return x, sn, cn, tn, slide, bad
 
 
 @numba.njit(**_JIT_INLINE)
@@ -369,21 +427,13 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
                 bad_a = False
                 bad_b = False
                 if alive_a:
-                    if with_tangent:
-                        d1, sa, ca, t1, slide_a, bad_a = _hex_step_d(
-                            l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r,
-                            w, 1, 12, D1, SA, CA, T1)
-                    else:
-                        d1, sa, ca, t1, slide_a, bad_a = _hex_step(
-                            l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
+                    d1, sa, ca, t1, slide_a, bad_a = _hex_step_rows(
+                        l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r, with_tangent,
+                        w, 1, 12, D1, SA, CA, T1)
                 if alive_b:
-                    if with_tangent:
-                        d3, sb, cb, t3, slide_b, bad_b = _hex_step_d(
-                            l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r,
-                            w, 2, 13, D3, SB, CB, T3)
-                    else:
-                        d3, sb, cb, t3, slide_b, bad_b = _hex_step(
-                            l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
+                    d3, sb, cb, t3, slide_b, bad_b = _hex_step_rows(
+                        l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r, with_tangent,
+                        w, 2, 13, D3, SB, CB, T3)
                 l1 += dl1
                 l2 += dl2
                 l3 += dl3
@@ -475,68 +525,97 @@ def stress_kernel(state, rot, weights, kn, two_r, v0, stress):
             stress[p, j] = to_meso_sign(sg[j] * inv_vm)
 
 
+@numba.njit(**_JIT)
+def fractions_kernel(state, weights, swaps_ab, out):
+    """Per-point status statistics of ``state`` into ``out[n, 5]``, without temporaries.
+
+    Columns: buckled fraction (of hexagons), sliding fraction (meso-structures with a
+    live sliding hexagon), flagged fraction (a pending event), weighted mean opening
+    angle (deg) of the live hexagons A and of B (NaN if none; pooled between A and B
+    when the set holds A/B-swapped copies). Definitions: :meth:`H3DMaterial.quantities`.
+    """
+    n = state.shape[0]
+    nk = weights.shape[0]
+    deg = 180.0 / math.pi
+    for p in range(n):
+        buck = slide = flag = 0.0
+        sa = sb = na = nb = 0.0
+        for k in range(nk):
+            b = NX + NF * k
+            st = int(state[p, b + ST])
+            wk = weights[k]
+            alive_a = (st & BUCKLED_A) == 0
+            alive_b = (st & BUCKLED_B) == 0
+            buck += 0.5 * wk * ((0.0 if alive_a else 1.0) + (0.0 if alive_b else 1.0))
+            if (alive_a and (st & SLIDE_A) != 0) or (alive_b and (st & SLIDE_B) != 0):
+                slide += wk
+            if (st & (FLAG_A | FLAG_B)) != 0:
+                flag += wk
+            if alive_a:
+                sa += wk * deg * math.atan2(state[p, b + SA], state[p, b + CA])
+                na += wk
+            if alive_b:
+                sb += wk * deg * math.atan2(state[p, b + SB], state[p, b + CB])
+                nb += wk
+        if swaps_ab:
+            sa = sb = sa + sb
+            na = nb = na + nb
+        out[p, 0] = buck
+        out[p, 1] = slide
+        out[p, 2] = flag
+        out[p, 3] = sa / na if na > 0.0 else math.nan
+        out[p, 4] = sb / nb if nb > 0.0 else math.nan
+
+
+@numba.njit(**_JIT)
+def commit_kernel(state, counts):
+    """Buckle every flagged hexagon of ``state`` in place, clear the flags.
+
+    ``counts[p]`` = meso-structures committed at point p. A buckled hexagon no longer
+    slides. Returns the total.
+    """
+    n = state.shape[0]
+    nk = (state.shape[1] - NX) // NF
+    total = 0
+    for p in range(n):
+        c = 0
+        for k in range(nk):
+            b = NX + NF * k
+            st = int(state[p, b + ST])
+            flags = st & (FLAG_A | FLAG_B)
+            if flags == 0:
+                continue
+            st = (st | (flags >> 2)) & ~(FLAG_A | FLAG_B)
+            if st & BUCKLED_A:
+                st &= ~SLIDE_A
+            if st & BUCKLED_B:
+                st &= ~SLIDE_B
+            state[p, b + ST] = float(st)
+            c += 1
+        counts[p] = c
+        total += c
+    return total
+
+
+@numba.njit(**_JIT)
+def pending_kernel(state, counts):
+    """``counts[p]`` = flagged (not yet committed) meso-structures at point p."""
+    n = state.shape[0]
+    nk = (state.shape[1] - NX) // NF
+    for p in range(n):
+        c = 0
+        for k in range(nk):
+            if int(state[p, NX + NF * k + ST]) & (FLAG_A | FLAG_B):
+                c += 1
+        counts[p] = c
+
+
 # -- fast path: normal projection ---------------------------------------------------------
 # With dl_i = -e_i l_i, hexagon A depends on the step's local normal strains only through
 # (E_n, E_t) and hexagon B through (E_n, E_w), E = R[k, :3] ec. Forward-mode derivatives
 # are then carried as scalars (two directions per hexagon, u = E_n and v = E_t or E_w),
 # and chained to the six Mandel components at the end: d sigma / d ec = R^T G R with
 # G[i, m] = d sigma_loc_i / d E_m. Same algorithm and results as update_kernel.
-
-
-@numba.njit(**_JIT_INLINE)
-def _hex_values(l2, dl1, dl2, d1, s, c, t1, kn, ikn, kt, mu, two_r):
-    """One sub-step of a hexagon (values and the intermediates the derivatives need)."""
-    n1 = kn * (two_r - d1)
-    f2 = n1 * s - t1 * c  # eq. (9b)
-    fp = (f2 - kt * d1 * (1.0 + s)) * ikn
-    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp
-    idet = 1.0 / det
-    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) * idet
-    dal = (3.0 * c * dl2 - 2.0 * s * dl1) * idet
-    tt = t1 + kt * d1 * dal
-    slide = abs(tt) > mu * kn * (two_r - d1 - dd1)
-    xi = 1.0 if tt >= 0.0 else -1.0
-    ap = 0.0
-    if slide:
-        ap = xi * mu * (1.0 + s)
-        fp = f2 * ikn
-        det = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * ap - 2.0 * s * fp
-        idet = 1.0 / det
-        dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) * idet
-    d1n = d1 + dd1
-    t1n = xi * mu * kn * (two_r - d1n) if slide else tt
-    id1n = 1.0 / d1n
-    sn = 0.5 * (l2 + dl2) * id1n
-    q = 1.0 - sn * sn
-    bad = q <= 0.0  # geometric limit alpha >= 90 deg: treated as an opening
-    if bad:
-        q = 1e-300
-    cn = math.sqrt(q)
-    return d1n, sn, cn, t1n, slide, bad, n1, fp, ap, xi, idet, dd1, dal, id1n
-
-
-@numba.njit(**_JIT_INLINE)
-def _hex_dir(slide, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, s, c, t1, id1n, sn, icn,
-             kn, ikn, kt, mu, dd1_, ds_, dc_, dt1_, ddl1, ddl2, dl2_):
-    """Derivative of one sub-step along one direction; returns D(d1, s, c, T1) after it."""
-    df2 = -kn * dd1_ * s + n1 * ds_ - dt1_ * c - t1 * dc_
-    if slide:
-        dfp = df2 * ikn
-        ddet = (2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
-                + 2.0 * ((dd1_ * c + d1 * dc_) * ap + d1 * c * xi * mu * ds_))
-    else:
-        dfp = (df2 - kt * (dd1_ * (1.0 + s) + d1 * ds_)) * ikn
-        ddet = 2.0 * dd1_ * (c * c + 2.0) + 4.0 * d1 * c * dc_ - 2.0 * (ds_ * fp + s * dfp)
-    dnum = (2.0 * (dd1_ * c + d1 * dc_) * dl1 + 2.0 * d1 * c * ddl1
-            + (2.0 * (dd1_ * s + d1 * ds_) - dfp) * dl2 + (2.0 * d1 * s - fp) * ddl2)
-    dd1n = dd1_ + (dnum - dd1 * ddet) * idet
-    if slide:
-        dt1n = -xi * mu * kn * dd1n
-    else:
-        dnuma = 3.0 * (dc_ * dl2 + c * ddl2) - 2.0 * (ds_ * dl1 + s * ddl1)
-        dt1n = dt1_ + kt * (dd1_ * dal + d1 * (dnuma - dal * ddet) * idet)
-    dsn = 0.5 * (dl2_ + ddl2 - 2.0 * sn * dd1n) * id1n
-    return dd1n, dsn, -sn * dsn * icn, dt1n
 
 
 @numba.njit(**_JIT_INLINE)
@@ -563,7 +642,6 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
     tan = np.zeros((6, 6))
     ec = np.zeros(6)
     inv_nsub = 1.0 / nsub
-    ikn = 1.0 / kn
     open_tol = -event_tol * two_r
     for p in range(n):
         for j in range(6):
@@ -625,28 +703,26 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                 bad_a = False
                 bad_b = False
                 if alive_a:
-                    (d1n, sn, cn, t1n, slide_a, bad_a, n1, fp, ap, xi, idet, dd1,
-                     dal, id1n) = _hex_values(l2, dl1, dl2, d1, sa, ca, t1, kn, ikn, kt, mu, two_r)
-                    if with_tangent:
-                        icn = 1.0 / cn
+                    d1n, sn, cn, t1n, slide_a, bad_a, _, rx, tx = _hex_step(
+                        l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
+                    if with_tangent:  # u = E_n moves l1 only, v = E_t moves l2 only
                         d1u, sau, cau, t1u = _hex_dir(
-                            slide_a, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, sa, ca, t1,
-                            id1n, sn, icn, kn, ikn, kt, mu, d1u, sau, cau, t1u, dl1u, 0.0, 0.0)
+                            slide_a, d1n, sn, cn, t1n, rx, tx, d1, sa, ca, kn, kt, two_r,
+                            l1u + dl1u, 0.0, d1u, sau, cau, t1u)
                         d1v, sav, cav, t1v = _hex_dir(
-                            slide_a, xi, ap, fp, idet, dd1, dal, n1, dl1, dl2, d1, sa, ca, t1,
-                            id1n, sn, icn, kn, ikn, kt, mu, d1v, sav, cav, t1v, 0.0, dl2v, l2v)
+                            slide_a, d1n, sn, cn, t1n, rx, tx, d1, sa, ca, kn, kt, two_r,
+                            0.0, l2v + dl2v, d1v, sav, cav, t1v)
                     d1, sa, ca, t1 = d1n, sn, cn, t1n
                 if alive_b:
-                    (d3n, sn, cn, t3n, slide_b, bad_b, n1, fp, ap, xi, idet, dd1,
-                     dal, id1n) = _hex_values(l3, dl1, dl3, d3, sb, cb, t3, kn, ikn, kt, mu, two_r)
-                    if with_tangent:
-                        icn = 1.0 / cn
+                    d3n, sn, cn, t3n, slide_b, bad_b, _, rx, tx = _hex_step(
+                        l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
+                    if with_tangent:  # u = E_n, v = E_w
                         d3u, sbu, cbu, t3u = _hex_dir(
-                            slide_b, xi, ap, fp, idet, dd1, dal, n1, dl1, dl3, d3, sb, cb, t3,
-                            id1n, sn, icn, kn, ikn, kt, mu, d3u, sbu, cbu, t3u, dl1u, 0.0, 0.0)
+                            slide_b, d3n, sn, cn, t3n, rx, tx, d3, sb, cb, kn, kt, two_r,
+                            l1u + dl1u, 0.0, d3u, sbu, cbu, t3u)
                         d3v, sbv, cbv, t3v = _hex_dir(
-                            slide_b, xi, ap, fp, idet, dd1, dal, n1, dl1, dl3, d3, sb, cb, t3,
-                            id1n, sn, icn, kn, ikn, kt, mu, d3v, sbv, cbv, t3v, 0.0, dl3v, l3v)
+                            slide_b, d3n, sn, cn, t3n, rx, tx, d3, sb, cb, kn, kt, two_r,
+                            0.0, l3v + dl3v, d3v, sbv, cbv, t3v)
                     d3, sb, cb, t3 = d3n, sn, cn, t3n
                 l1 += dl1
                 l2 += dl2

@@ -13,27 +13,58 @@ import numpy as np
 from h3d_fenicsx import kernel as _k
 
 
-def _hexagon(l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
+def _end_geometry(x, l2n):
+    sn = 0.5 * l2n / x
+    q = 1.0 - sn * sn
+    return sn, np.sqrt(np.where(q > 0.0, q, 1e-300)), q <= 0.0
+
+
+def _balanced_d1(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, xi):
+    """d1 at the end of the sub-step from the balance row (9c), Newton on all at once.
+
+    ``xi`` = 0 for the elastic trial (T1' = T1 + kt d1 sin(alpha' - alpha)), +-1 for
+    sliding (T1' = xi tan(phi_g) N1'). Returns ``(x, T1', bad)``.
+    """
+    elastic = xi == 0.0
+    for _ in range(25):
+        sn, cn, bad = _end_geometry(x, l2n)
+        t_el = t1 + kt * d1 * (sn * c - cn * s)
+        tn = np.where(elastic, t_el, xi * mu * kn * (two_r - x))
+        dsn = -sn / x  # d s' / d x, then d c' / d x = -s' ds' / c'
+        dcn = -sn * dsn / cn
+        dtn = np.where(elastic, kt * d1 * (c * dsn - s * dcn), -xi * mu * kn)
+        r = kn * (two_r - (l1n - 2.0 * x * cn)) - kn * (two_r - x) * cn - tn * (1.0 + sn)
+        dr = kn * (2.0 * cn + 2.0 * x * dcn) + kn * cn - kn * (two_r - x) * dcn \
+            - dtn * (1.0 + sn) - tn * dsn
+        step = np.where(bad, 0.0, -r / dr)
+        if np.all(np.abs(step) <= 1e-13 * two_r):
+            return x, tn, bad
+        x = x + np.where(np.abs(step) <= 1e-13 * two_r, 0.0, step)
+    raise RuntimeError("balance Newton did not converge")
+
+
+def _hexagon(l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, l1):
     n1 = kn * (two_r - d1)
     f2 = n1 * s - t1 * c  # eq. (9b)
-    # elastic trial of eq. (11): A = 0, B = kt d1
+    num = 2.0 * d1 * c * dl1 + 2.0 * d1 * s * dl2
+    l1n, l2n = l1 + dl1, l2 + dl2
+    # elastic trial: predictor from eq. (11) with A = 0, B = kt d1, then balance
     fp = (f2 - kt * d1 * (1.0 + s)) / kn
-    det = 2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp
-    dd1 = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fp) * dl2) / det
-    dal = (3.0 * c * dl2 - 2.0 * s * dl1) / det
-    tt = t1 + kt * d1 * dal
-    slide = np.abs(tt) > mu * kn * (two_r - d1 - dd1)
-    xi = np.where(tt >= 0.0, 1.0, -1.0)
-    # plastic re-solve: A = kn xi tan(phi_g), B = 0, then back on the cone
+    x0 = d1 + (num - fp * dl2) / (2.0 * d1 * (c * c + 2.0) - 2.0 * s * fp)
+    zero = np.zeros_like(d1)
+    xe, te, bad_e = _balanced_d1(x0, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, zero)
+    slide = ~bad_e & (np.abs(te) > mu * kn * (two_r - xe))
+    xi = np.where(slide, np.where(te >= 0.0, 1.0, -1.0), 0.0)
+    # sliding: A = kn xi tan(phi_g), B = 0, on the cone
     fpp = f2 / kn
-    detp = 2.0 * d1 * (c * c + 2.0) + 2.0 * d1 * c * xi * mu * (1.0 + s) - 2.0 * s * fpp
-    dd1p = (2.0 * d1 * c * dl1 + (2.0 * d1 * s - fpp) * dl2) / detp
-    d1n = d1 + np.where(slide, dd1p, dd1)
-    t1n = np.where(slide, xi * mu * kn * (two_r - d1n), tt)
-    sn = (l2 + dl2) / (2.0 * d1n)
-    q = 1.0 - sn * sn
-    bad = q <= 0.0
-    cn = np.sqrt(np.where(bad, 1e-300, q))
+    x0p = d1 + (num - fpp * dl2) / (2.0 * d1 * (c * c + 2.0)
+                                    + 2.0 * d1 * c * xi * mu * (1.0 + s) - 2.0 * s * fpp)
+    xp, tp, bad_p = _balanced_d1(np.where(slide, x0p, xe), l1n, l2n, d1, s, c, t1, kn, kt, mu,
+                                 two_r, xi)
+    d1n = np.where(slide, xp, xe)
+    t1n = np.where(slide, tp, te)
+    bad = np.where(slide, bad_p, bad_e)
+    sn, cn, _ = _end_geometry(d1n, l2n)
     return d1n, sn, cn, t1n, slide, bad
 
 
@@ -67,8 +98,8 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, v0, nsub=1, even
     tol = -event_tol * two_r
     for _ in range(nsub):
         dl1, dl2, dl3 = -e[:, 0] * l1, -e[:, 1] * l2, -e[:, 2] * l3
-        na = _hexagon(l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
-        nb = _hexagon(l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
+        na = _hexagon(l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r, l1)
+        nb = _hexagon(l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r, l1)
         d1, sa, ca, t1 = (np.where(alive_a, x, y) for x, y in zip(na[:4], (d1, sa, ca, t1),
                                                                     strict=True))
         d3, sb, cb, t3 = (np.where(alive_b, x, y) for x, y in zip(nb[:4], (d3, sb, cb, t3),

@@ -139,9 +139,10 @@ class H3DParameters:
             ``"literal"`` (eq. 6 as printed).
         buckling: ``"meso"`` (default: the whole meso-structure buckles when one of
             its contacts opens) or ``"hexagon"`` (hexagons A and B separately).
-        substeps: Explicit sub-steps of the kernel per load step (>= 1), the
-            integration fidelity that goes with the orientation set (the shipped
-            set uses 20: see ``demos/report/README.md``, section 3).
+        substeps: Equal sub-steps of the kernel per load step (>= 1). Each sub-step
+            is implicit (the balance row (9c) holds exactly), so 1 is converged up to
+            1e-3 axial increments (``demos/report/README.md``, section 3); more only
+            refine the path of the tangential forces within a step.
         alpha0: Initial opening angle (deg), derived.
     """
 
@@ -312,7 +313,7 @@ _CLI = (
     ("--orientations", "orientations", str, "orientation set name, e.g. default, product:8x8x8"),
     ("--localisation", "localisation", str, "kinematic localisation: normal | literal"),
     ("--buckling", "buckling", str, "buckling rule: meso | hexagon"),
-    ("--substeps", "substeps", int, "explicit kernel sub-steps per load step"),
+    ("--substeps", "substeps", int, "implicit kernel sub-steps per load step"),
 )
 
 

@@ -318,10 +318,29 @@ def test_h3d_invariants_along_a_drained_path():
     assert worst["pending"] == 0  # every committed step leaves no uncommitted event
 
 
-#: Fidelity of the calibration (demos/report/README.md): default orientation set, axial
-#: increments of 1e-4 with 20 kernel sub-steps (the step-size study shows that one
-#: explicit sub-step per 1e-4 is far from converged; 20 is within about 2 %).
-CAL_D_EPS, CAL_NSUB = 1e-4, 20
+def test_h3d_one_implicit_substep_is_converged():
+    # The implicit sub-step keeps the balance row (9c) exact, so refining the kernel
+    # integration within a load step hardly moves the drained curve: one sub-step per
+    # 2e-4 against five, to 8 % through the peak and the buckling events, both axes.
+    # Measured: 0.46 / 0.44 % of the peak in q, 5e-5 / 3e-5 in eps_v (x1 / x3); the
+    # explicit update this replaced gave 13.8 / 12.9 % and 1.8e-3 / 1.4e-3 (1 against
+    # 20 sub-steps).
+    from h3d_fenicsx.parameters import default_parameters
+
+    par = default_parameters().with_overrides(orientations="turned:24x24x24+sym")
+    for axis in ("x1", "x3"):
+        runs = [dr.isotropic_then_drained(dr.make_h3d_material(par), 200e3, 0.08, 2e-4,
+                                          axis=axis, options=dr.DriverOptions(n_substeps=n))
+                for n in (1, 5)]
+        assert runs[0].events.sum() > 1000  # most meso-structures buckled on the way
+        diff = np.max(np.abs(runs[0].q - runs[1].q)) / runs[1].q.max()
+        assert diff < 1e-2, (axis, diff)
+        assert np.max(np.abs(runs[0].eps_v - runs[1].eps_v)) < 1e-4
+
+
+#: Fidelity of the calibration (demos/report/README.md): the shipped orientation set and
+#: sub-steps (one implicit sub-step per increment is converged), axial increments of 1e-4.
+CAL_D_EPS, CAL_NSUB = 1e-4, 1
 
 
 def _q_over_p_window(res, lo=0.24, hi=0.25):

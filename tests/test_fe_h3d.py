@@ -111,8 +111,10 @@ def test_newton_converges_quadratically(comm, small_mesh, shared_tmp, material_p
                                     _material(), initial_state=material_point.initial_state,
                                     write_fields=False)
     # Quadratic convergence once the set of sliding contacts has settled: the
-    # tangent is the derivative of the stress. Floor: round-off of the nodal forces.
-    floor = 1e-11 * P0 * spec.area
+    # tangent is the derivative of the stress. Floor: round-off of the nodal forces
+    # (measured: converged steps end at 2e-14 to 5e-14 of P0 times the area, serial and
+    # on 2 ranks; the floor is 1e-13 of it, so a last quadratic iterate at 6e-13 counts).
+    floor = 1e-13 * P0 * spec.area
     orders = [_terminal_order(s.residual_norms, floor) for s in stepper.history]
     measured = [o for o in orders if o is not None]
     assert orders[0] is not None and len(measured) >= 3, orders

@@ -121,10 +121,6 @@ def _fd_hexagon(fun, l1, l2, d1, s, c, t1, h):
     return out, slid
 
 
-def _hex_values_py(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
-    return K._hex_values(l2, dl1, dl2, d1, s, c, t1, kn, 1.0 / kn, kt, mu, two_r)
-
-
 def _loaded_hexagon(alpha_deg, t_ratio):
     r, kn = PAR.r_g, PAR.kn
     d1 = 2 * r * (1 - 2e-4)
@@ -137,9 +133,8 @@ def _loaded_hexagon(alpha_deg, t_ratio):
     return d2 + 2 * d1 * c, 2 * d1 * s, d1, s, c, t1
 
 
-@pytest.mark.parametrize("fun", [K._hex_step, _hex_values_py])
 @pytest.mark.parametrize("alpha, t_ratio", [(48.12, 0.3), (60.0, -0.5), (45.6, 0.0)])
-def test_elastic_hexagon_stiffness_eq_b4(fun, alpha, t_ratio):
+def test_elastic_hexagon_stiffness_eq_b4(alpha, t_ratio):
     l1, l2, d1, s, c, t1 = _loaded_hexagon(alpha, t_ratio)
     kn, kt = PAR.kn, PAR.kt
     f1a, f2 = _hexagon_forces(d1, s, c, t1)
@@ -151,7 +146,7 @@ def test_elastic_hexagon_stiffness_eq_b4(fun, alpha, t_ratio):
     k22 = (f1a - kt * d1 * c) * 3 * c - s * (b * s + b - f2 + 2 * kn * d1 * s)
     kb4 = np.array([[k11, k12], [k21, k22]]) / det
     h = 1e-7 * l1  # central differences on tiny increments (1e-3 of the overlap)
-    fd, slid = _fd_hexagon(fun, l1, l2, d1, s, c, t1, h)
+    fd, slid = _fd_hexagon(K._hex_step, l1, l2, d1, s, c, t1, h)
     assert not slid
     assert np.abs(fd - kb4).max() < 1e-7 * np.abs(kb4).max()
 
@@ -255,17 +250,18 @@ def test_invariants_on_every_meso_structure(buckling):
     assert seen_slide > 0.2 and seen_buckle > 0.2
 
 
-def test_balance_row_drift_shrinks_with_the_increment():
-    # explicit increments drift at first order: the residual of (9c) with G2 = T1 over
-    # the same path halves when the increment halves
-    res = []
-    for nsub in (1, 2, 4):
+def test_balance_row_holds_after_every_step():
+    # the implicit sub-step solves (9c) with G2 = T1 (Newton to 1e-13 2 r_g in d1): the
+    # residual stays at round-off, even with one sub-step per increment and sliding
+    for nsub in (1, 3):
         mat = material("turned:4x4x4", event_mode=False, n_substeps=nsub)
         s = preload(mat)
-        s = _run_path(mat, s, shear(-1e-4, 0.3), 20)[-1]
-        res.append(_balance_residual(mat, s))
-    assert res[0] < 0.05  # small against 1e-3 kn 2 r_g (N is of that order)
-    assert 1.6 < res[0] / res[1] < 2.5 and 1.6 < res[1] / res[2] < 2.5
+        assert _balance_residual(mat, s) < 1e-8
+        worst = 0.0
+        for sk in _run_path(mat, s, shear(-1e-4, 0.3), 40):
+            worst = max(worst, _balance_residual(mat, sk))
+        assert mat.quantities(sk)["sliding_fraction"][0] > 0.1
+        assert worst < 1e-8  # against 1e-3 kn 2 r_g (N is of that order)
 
 
 # -- frame invariance, axisymmetry, reversibility --------------------------------------
@@ -275,7 +271,7 @@ def _rotation(seed):
 
 
 @pytest.mark.parametrize("name, tol", [("product:8x8x8", 1e-9), ("turned:8x8x8", 1e-9),
-                                       ("product:12x12x12", 1e-12)])
+                                       ("product:12x12x12", 1e-10)])
 def test_frame_invariance_elastic(name, tol):
     mat = material(name)
     s = preload(mat)
@@ -288,7 +284,9 @@ def test_frame_invariance_elastic(name, tol):
         st_b, _, sb = step(mat, sb, dq)
     assert mat.quantities(sa)["sliding_fraction"][0] == 0.0  # still elastic
     rotated = mandel_from_tensor(q @ tensor_from_mandel(st_a[0]) @ q.T)
-    # H3D-NOTES §6: 1e-9 (8^3) and 1e-13 (12^3) relative, while elastic
+    # H3D-NOTES §6: 1e-9 (8^3) and 1e-13 (12^3) relative, while elastic, for explicit
+    # (linear in the increment) sub-steps; the implicit sub-step is nonlinear in the
+    # increment (exact geometry), which the 12^3 quadrature integrates to about 6e-12
     assert np.abs(st_b[0] - rotated).max() < tol * np.abs(st_a[0]).max()
 
 
@@ -324,7 +322,8 @@ def test_elastic_reversibility_of_small_cycle(iso8):
     assert mat.quantities(s)["sliding_fraction"][0] == 0.0
     for _ in range(5):
         st, _, s = step(mat, s, -de)
-    # explicit increments: the cycle closes to second order in the increment
+    # the tangential force follows the path (kt d1 times the rotation increment): the
+    # cycle closes to second order in the increment
     assert np.abs(st[0] + P0 * ISO).max() < 1e-7 * P0
     m0, m1 = mat.meso_state(s0), mat.meso_state(s)
     tr = 2 * PAR.r_g
@@ -515,3 +514,37 @@ def test_symmetry_reduced_set_gives_the_full_response(buckling):
     assert qf["buckled_fraction"][0] > 0.2 and qf["sliding_fraction"][0] > 0.1
     for key in ("buckled_fraction", "sliding_fraction", "mean_alpha_a", "mean_alpha_b"):
         assert qr[key][0] == pytest.approx(qf[key][0], abs=1e-9)
+
+
+@pytest.mark.parametrize("name, buckling", [("turned:6x6x8", "hexagon"),
+                                            ("turned:8x8x8+sym", "meso")])
+def test_quantities_follow_the_meso_state(name, buckling):
+    # The compiled statistics of quantities() against their definitions, evaluated from
+    # meso_state with NumPy, on a state with buckled, sliding and flagged hexagons.
+    mat = material(name, PAR.with_overrides(buckling=buckling), event_mode=True)
+    s = np.repeat(preload(mat), 2, axis=0)
+    for i in range(30):
+        _, _, s = step(mat, s, shear(-2e-4, 0.3))
+        if i % 4 != 3:
+            mat.commit_events(s)
+    for _ in range(50):  # then without committing, until some openings are pending
+        _, _, s = step(mat, s, shear(-2e-4, 0.3))
+        if np.all(mat.pending_events(s) > 0):
+            break
+    ms, q, w = mat.meso_state(s), mat.quantities(s), mat.orientations.weights
+    ba, bb = ms["buckled_a"], ms["buckled_b"]
+    expected = {
+        "buckled_fraction": (ba.astype(float) + bb) @ w / 2,
+        "sliding_fraction": (ms["sliding_a"] | ms["sliding_b"]) @ w,
+        "flagged_fraction": (ms["flagged_a"] | ms["flagged_b"]) @ w,
+    }
+    sa, sb = ((~ba) * w * ms["alpha_a"]).sum(1), ((~bb) * w * ms["alpha_b"]).sum(1)
+    na, nb = ((~ba) * w).sum(1), ((~bb) * w).sum(1)
+    if mat.orientations.swaps_ab:
+        sa = sb = sa + sb
+        na = nb = na + nb
+    expected["mean_alpha_a"], expected["mean_alpha_b"] = sa / na, sb / nb
+    for key, value in expected.items():
+        np.testing.assert_allclose(q[key], value, rtol=1e-12, err_msg=key)
+    assert np.all(expected["buckled_fraction"] > 0) and np.all(expected["flagged_fraction"] > 0)
+    assert np.all(expected["sliding_fraction"] > 0)
