@@ -2,8 +2,8 @@
 
 Run it (inside the image, from the project folder)::
 
-    mpirun -n 2 python demos/triaxial.py            # the default test (a few minutes)
-    mpirun -n 2 python demos/triaxial.py --quick    # a one-minute version
+    mpirun -n 2 python demos/triaxial.py            # the default test (about 2 minutes)
+    mpirun -n 2 python demos/triaxial.py --quick    # a coarser version (seconds)
     python demos/triaxial.py --help                 # every option
 
 What it does, from top to bottom:
@@ -65,7 +65,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--material", choices=["h3d", "elastic"], default="h3d",
                         help="constitutive law at the quadrature points")
     parser.add_argument("--quick", action="store_true",
-                        help=f"a one-minute run: {QUICK} unless given explicitly")
+                        help=f"a quick, coarser run: {QUICK} unless given explicitly")
     parser.add_argument("--mesh", type=Path, default=None,
                         help=f"specimen mesh (.msh) [default: {DEFAULTS['mesh'].name}]")
     parser.add_argument("--p0", type=float, default=200.0, help="confining pressure (kPa)")

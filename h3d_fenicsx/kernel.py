@@ -94,7 +94,8 @@ def to_meso_sign(x):
 
 
 #: Newton on the balance row stops when the correction of d1 is below this times 2 r_g
-#: (about 50 ulps: the force error is then below 1e-10 of the contact forces).
+#: (about 50 ulps; the force error kn 1e-14 2 r_g is then about 2e-11 of the contact
+#: forces at 200 kPa, whose overlaps are about 4e-4 2 r_g).
 BALANCE_TOL = 1e-14
 #: Newton iterations allowed per hexagon and sub-step (2 are typical: the explicit
 #: predictor is second-order accurate from a balanced state). If the tolerance is not
@@ -171,7 +172,7 @@ def _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
 
 @numba.njit(**_JIT_INLINE)
 def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
-    """One implicit sub-step of a hexagon (module docstring, steps 1-4).
+    """One implicit sub-step of a hexagon (module docstring, steps 1-3).
 
     Returns ``(d1, s, c, T1, sliding, bad, xi, dR/dx, dT1/dx)`` at the end of the
     sub-step; the last three feed :func:`_hex_dir`. If the geometric limit is hit
