@@ -40,7 +40,7 @@ import numpy as np
 #: Named sets. ``"default"`` is what the FE and the drivers use unless told otherwise.
 ALIASES = {
     # The cheapest set meeting, at 200 kPa on both axes, q within 2 % of a fine
-    # reference and one-step drops of q below 1 % (with 20 sub-steps per 1e-4);
+    # reference and one-step drops of q below 1 % (increments of 1e-4, one sub-step);
     # demos/report/README.md, section 2.
     "default": "turned:40x40x40+sym",
     "paper": "product:8x8x8",

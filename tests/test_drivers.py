@@ -382,3 +382,31 @@ def test_h3d_cli_gives_the_python_numbers(tmp_path):
     ref = dr.read_csv(tmp_path / "py.csv")
     for col in ref:
         np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+
+
+@pytest.mark.slow
+def test_h3d_fe_demo_fidelity_within_2_percent_of_the_fine_reference():
+    # Issue 4's fidelity target for the FE demo's settings (read from the demo): the
+    # material point with the shipped law at the demo's axial increment, loading along
+    # the specimen axis x3, stays within 2 % of the peak of the fine reference
+    # (turned:48x48x48+sym at 1e-4) along the whole curve, with no one-step drop of q
+    # above 1 % of the peak (report, section 3b).
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "demos" / "triaxial.py"
+    spec = importlib.util.spec_from_file_location("triaxial_demo", path)
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    d_eps = demo.DEFAULTS["step"] / 100.0
+    assert "orientations" not in demo.DEFAULTS and "substeps" not in demo.DEFAULTS  # shipped
+    from h3d_fenicsx.parameters import default_parameters
+
+    fine = default_parameters().with_overrides(orientations="turned:48x48x48+sym")
+    ref = dr.isotropic_then_drained(dr.make_h3d_material(fine), 200e3, 0.25, 1e-4, axis="x3")
+    res = dr.isotropic_then_drained(dr.make_h3d_material(), 200e3, 0.25, d_eps, axis="x3")
+    assert res.eps_a[-1] == pytest.approx(0.25)
+    peak = ref.q.max()
+    err = np.max(np.abs(res.q - np.interp(res.eps_a, ref.eps_a, ref.q))) / peak
+    drop = max(0.0, np.max(-np.diff(res.q))) / res.q.max()
+    assert err < 0.02 and drop < 0.01, (err, drop)
