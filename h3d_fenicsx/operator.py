@@ -10,9 +10,12 @@ The material state lives in two arrays over all local quadrature points
 (owned and ghost cells, in the layout of the quadrature space):
 ``state0`` is the committed state at the start of the step, ``state1`` the
 trial state of the last evaluation. :meth:`advance` commits the trial state
-after a converged step, :meth:`revert` discards it after a failed one; both
-also reset the stress coefficient, so the residual never sees a stress that
-belongs to another state.
+after a converged step (by swapping the two arrays: the state of a 3D-H point is
+large, 96k doubles with the default set), :meth:`revert` discards it after a
+failed one; both also reset the stress coefficient, so the residual never sees a
+stress that belongs to another state. After :meth:`advance` and
+:meth:`commit_events` ``state1`` is scratch until the next evaluation, which
+writes all of it.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ class MaterialOperator:
         sigma: The external operator ``sigma(deps)`` to put into forms.
         dx: The matching integration measure.
         state0: Committed state ``[n_points, m]`` (owned and ghost points).
-        state1: Trial state of the last evaluation.
+        state1: Trial state of the last evaluation (scratch after :meth:`advance`).
         n_owned_points: Points in owned cells (the first ones of the arrays).
     """
 
@@ -93,6 +96,8 @@ class MaterialOperator:
         self.stress = np.zeros((self.n_points, 6))
         self.tangent = np.zeros((self.n_points, 6, 6))
         self._stress_coefficients: list[fem.Function] = []
+        #: True while ``stress`` is that of ``state1`` (set by every evaluation).
+        self._stress_is_trial = False
 
     # -- forms -----------------------------------------------------------------
     def replace_in(self, residual, jacobian):
@@ -126,6 +131,7 @@ class MaterialOperator:
         self.material.update(
             deps, self.state0, self.stress, self.tangent if with_tangent else None, self.state1
         )
+        self._stress_is_trial = True
 
     def _stress_impl(self, deps_eval):
         self._run_update(deps_eval, with_tangent=False)
@@ -161,12 +167,17 @@ class MaterialOperator:
 
     def _set_stress_from(self, state: np.ndarray) -> None:
         self.stress[:] = self.material.stress_of(state)
+        self._stress_is_trial = False
         self._publish_stress()
 
     def advance(self) -> None:
         """Commit the trial state of the last evaluation (after a converged step)."""
-        self.state0[:] = self.state1
-        self._set_stress_from(self.state0)
+        self.state0, self.state1 = self.state1, self.state0  # no copy of the big arrays
+        if self._stress_is_trial:  # the last evaluation's stress is that of the new state0
+            self._stress_is_trial = False
+            self._publish_stress()
+        else:
+            self._set_stress_from(self.state0)
 
     def revert(self) -> None:
         """Discard the trial state (after a failed step)."""
@@ -193,7 +204,6 @@ class MaterialOperator:
         """Commit flagged events on every local point; return the global count (owned)."""
         before = self.material.pending_events(self.state0)[: self.n_owned_points].sum()
         self.material.commit_events(self.state0)
-        self.state1[:] = self.state0
         self._set_stress_from(self.state0)
         return self.mesh.comm.allreduce(int(before), op=MPI.SUM)
 
