@@ -230,7 +230,7 @@ class H3DMaterial(Material):
         if not (isinstance(state, np.ndarray) and state.dtype == np.float64
                 and state.flags.c_contiguous and state.ndim == 2):
             raise ValueError("state must be a C-contiguous float64 array (committed in place)")
-        return int(_k.commit_kernel(state, np.zeros(state.shape[0], dtype=np.int64)))
+        return int(_k.commit_kernel(state))
 
     def describe(self) -> dict:
         d = {"material": "h3d", **self.params.to_dict(), "alpha0": self.params.alpha0}

@@ -154,7 +154,7 @@ def _solve_balance(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
 
 
 @numba.njit(**_JIT_INLINE)
-def _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
+def _predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
     """Explicit first-order d1 at the end of the sub-step: the 3x3 system (11), App. B.
 
     Elastic: A_1 = 0, B_1 = kt d1; sliding: A_1 = kn xi tan(phi_g), B_1 = 0 (eq. A4);
@@ -174,20 +174,20 @@ def _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, slide, xi):
 def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
     """One implicit sub-step of a hexagon (module docstring, steps 1-3).
 
-    Returns ``(d1, s, c, T1, sliding, bad, xi, dR/dx, dT1/dx)`` at the end of the
-    sub-step; the last three feed :func:`_hex_dir`. If the geometric limit is hit
+    Returns ``(d1, s, c, T1, sliding, bad, dR/dx, dT1/dx)`` at the end of the
+    sub-step; the last two feed :func:`_hex_dir`. If the geometric limit is hit
     (``bad``), the explicit values are returned (the hexagon opens in any case).
     """
     l1n = l1 + dl1
     l2n = l2 + dl2
-    x0 = _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
+    x0 = _predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
     x, sn, cn, tn, tx, rx, bad = _solve_balance(x0, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r,
                                                 False, 0.0)
     xi = 0.0
     slide = not bad and abs(tn) > mu * kn * (two_r - x)  # Coulomb check on the trial
     if slide:
         xi = 1.0 if tn >= 0.0 else -1.0
-        x0 = _predictor(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, True, xi)
+        x0 = _predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, True, xi)
         x, sn, cn, tn, tx, rx, bad = _solve_balance(x0, l1n, l2n, d1, s, c, t1, kn, kt, mu,
                                                     two_r, True, xi)
     if bad:
@@ -195,7 +195,7 @@ def _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
         sn = 0.5 * l2n / x
         cn = math.sqrt(max(1.0 - sn * sn, 1e-300))
         tn = xi * mu * kn * (two_r - x) if slide else t1
-    return x, sn, cn, tn, slide, bad, xi, rx, tx
+    return x, sn, cn, tn, slide, bad, rx, tx
 
 
 @numba.njit(**_JIT_INLINE)
@@ -227,8 +227,8 @@ def _hex_step_rows(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, with_tange
     ``w`` rows (general kernel): 0 l1, ``rl2`` l2, 11 dl1, ``rdl2`` dl2 (read), and
     ``rd1, rs, rc, rt1`` the hexagon's d1, s, c, T1 (overwritten), six directions each.
     """
-    x, sn, cn, tn, slide, bad, _, rx, tx = _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt,
-                                                    mu, two_r)
+    x, sn, cn, tn, slide, bad, rx, tx = _hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu,
+                                                 two_r)
     if with_tangent:
         for k in range(6):
             w[rd1, k], w[rs, k], w[rc, k], w[rt1, k] = _hex_dir(
@@ -569,17 +569,15 @@ def fractions_kernel(state, weights, swaps_ab, out):
 
 
 @numba.njit(**_JIT)
-def commit_kernel(state, counts):
+def commit_kernel(state):
     """Buckle every flagged hexagon of ``state`` in place, clear the flags.
 
-    ``counts[p]`` = meso-structures committed at point p. A buckled hexagon no longer
-    slides. Returns the total.
+    A buckled hexagon no longer slides. Returns the number of meso-structures committed.
     """
     n = state.shape[0]
     nk = (state.shape[1] - NX) // NF
     total = 0
     for p in range(n):
-        c = 0
         for k in range(nk):
             b = NX + NF * k
             st = int(state[p, b + ST])
@@ -592,9 +590,7 @@ def commit_kernel(state, counts):
             if st & BUCKLED_B:
                 st &= ~SLIDE_B
             state[p, b + ST] = float(st)
-            c += 1
-        counts[p] = c
-        total += c
+            total += 1
     return total
 
 
@@ -704,7 +700,7 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                 bad_a = False
                 bad_b = False
                 if alive_a:
-                    d1n, sn, cn, t1n, slide_a, bad_a, _, rx, tx = _hex_step(
+                    d1n, sn, cn, t1n, slide_a, bad_a, rx, tx = _hex_step(
                         l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
                     if with_tangent:  # u = E_n moves l1 only, v = E_t moves l2 only
                         d1u, sau, cau, t1u = _hex_dir(
@@ -715,7 +711,7 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                             0.0, l2v + dl2v, d1v, sav, cav, t1v)
                     d1, sa, ca, t1 = d1n, sn, cn, t1n
                 if alive_b:
-                    d3n, sn, cn, t3n, slide_b, bad_b, _, rx, tx = _hex_step(
+                    d3n, sn, cn, t3n, slide_b, bad_b, rx, tx = _hex_step(
                         l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
                     if with_tangent:  # u = E_n, v = E_w
                         d3u, sbu, cbu, t3u = _hex_dir(

@@ -43,7 +43,7 @@ def _balanced_d1(x, l1n, l2n, d1, s, c, t1, kn, kt, mu, two_r, xi):
     raise RuntimeError("balance Newton did not converge")
 
 
-def _hexagon(l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, l1):
+def _hexagon(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
     n1 = kn * (two_r - d1)
     f2 = n1 * s - t1 * c  # eq. (9b)
     num = 2.0 * d1 * c * dl1 + 2.0 * d1 * s * dl2
@@ -98,8 +98,8 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, v0, nsub=1, even
     tol = -event_tol * two_r
     for _ in range(nsub):
         dl1, dl2, dl3 = -e[:, 0] * l1, -e[:, 1] * l2, -e[:, 2] * l3
-        na = _hexagon(l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r, l1)
-        nb = _hexagon(l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r, l1)
+        na = _hexagon(l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt, mu, two_r)
+        nb = _hexagon(l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt, mu, two_r)
         d1, sa, ca, t1 = (np.where(alive_a, x, y) for x, y in zip(na[:4], (d1, sa, ca, t1),
                                                                     strict=True))
         d3, sb, cb, t3 = (np.where(alive_b, x, y) for x, y in zip(nb[:4], (d3, sb, cb, t3),

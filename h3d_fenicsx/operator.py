@@ -202,10 +202,11 @@ class MaterialOperator:
 
     def commit_events(self) -> int:
         """Commit flagged events on every local point; return the global count (owned)."""
-        before = self.material.pending_events(self.state0)[: self.n_owned_points].sum()
-        self.material.commit_events(self.state0)
+        n = self.n_owned_points  # owned points first: count them, commit the ghosts too
+        owned = self.material.commit_events(self.state0[:n])
+        self.material.commit_events(self.state0[n:])
         self._set_stress_from(self.state0)
-        return self.mesh.comm.allreduce(int(before), op=MPI.SUM)
+        return self.mesh.comm.allreduce(int(owned), op=MPI.SUM)
 
     # -- output ----------------------------------------------------------------
     def quantities(self) -> dict[str, np.ndarray]:
