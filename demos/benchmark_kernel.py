@@ -23,11 +23,11 @@ import time
 
 import numpy as np
 
-from h3d_fenicsx import kernel as K
-from h3d_fenicsx.h3d import H3DMaterial
-from h3d_fenicsx.kernel_numpy import numpy_update
-from h3d_fenicsx.orientations import orientation_set
-from h3d_fenicsx.parameters import add_arguments, from_args
+from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law.h3d import H3DMaterial
+from h3d_fenicsx.law.kernel_numpy import numpy_update
+from h3d_fenicsx.law.orientations import orientation_set
+from h3d_fenicsx.law.parameters import add_arguments, from_args
 
 TARGETS = {"stress": 12e6, "tangent": 6e6, "speedup": 5.0, "doubles": 14}
 ISO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])

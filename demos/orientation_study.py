@@ -16,7 +16,7 @@ fine reference run:
 Symmetric copies of a meso-structure buckle in the same increment; on a product
 grid aligned with the loading axis whole classes go at once and q jumps. The
 ``turned`` sets (a product grid turned by a fixed generic rotation) keep exact
-isotropy and align no class with x1, x2 or x3 (see h3d_fenicsx.orientations).
+isotropy and align no class with x1, x2 or x3 (see h3d_fenicsx.law.orientations).
 
 The step-size study then runs the chosen set with increments from 2e-3 to 1e-5
 and compares each with the 1e-5 run.
@@ -48,9 +48,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from h3d_fenicsx import drivers  # noqa: E402
-from h3d_fenicsx.orientations import orientation_set  # noqa: E402
-from h3d_fenicsx.parameters import default_parameters  # noqa: E402
+from h3d_fenicsx.law.orientations import orientation_set  # noqa: E402
+from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
+from h3d_fenicsx.point import drivers  # noqa: E402
 
 REPORT = Path(__file__).resolve().parent / "report"
 P0 = 200e3          # confining pressure (Pa)

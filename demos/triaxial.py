@@ -37,11 +37,11 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from h3d_fenicsx import parameters as h3d_parameters
-from h3d_fenicsx.elastic import LinearElastic
-from h3d_fenicsx.output import rank0_print
-from h3d_fenicsx.solver import StepFailure
-from h3d_fenicsx.triaxial import TriaxialSettings, run_triaxial
+from h3d_fenicsx.fem.output import rank0_print
+from h3d_fenicsx.fem.solver import StepFailure
+from h3d_fenicsx.fem.triaxial import TriaxialSettings, run_triaxial
+from h3d_fenicsx.law import parameters as h3d_parameters
+from h3d_fenicsx.law.elastic import LinearElastic
 
 HERE = Path(__file__).resolve().parent
 MESHES = HERE.parent / "meshes"
@@ -101,8 +101,8 @@ def build_material(args, log):
     """The law, and (3D-H) its state after isotropic compression to p0."""
     if args.material == "elastic":
         return LinearElastic(args.young * 1e6, args.poisson), None
-    from h3d_fenicsx.drivers import isotropic_compression
-    from h3d_fenicsx.h3d import H3DMaterial
+    from h3d_fenicsx.law.h3d import H3DMaterial
+    from h3d_fenicsx.point.drivers import isotropic_compression
 
     params = h3d_parameters.from_args(args)
     material = H3DMaterial(params)

@@ -1,8 +1,23 @@
 """h3d-fenicsx: the 3D-H micromechanical model of granular soils in FEniCSx.
 
-The constitutive kernel, its parameters and the material-point drivers need
-only NumPy and Numba; the finite element parts (:mod:`h3d_fenicsx.operator`,
-:mod:`h3d_fenicsx.solver`, ...) need DOLFINx and are imported explicitly.
+The package is layered:
+
+* :mod:`h3d_fenicsx.law` -- the constitutive law: parameters, orientation sets,
+  the Numba kernel, its NumPy reference and the batched material interface
+  (NumPy and Numba only);
+* :mod:`h3d_fenicsx.point` -- material-point drivers, laboratory tests on one
+  point (NumPy and Numba only);
+* :mod:`h3d_fenicsx.stepping` -- the one load-step controller (cut-back, growth,
+  event loop) that the drivers and the FE solve share;
+* :mod:`h3d_fenicsx.fem` -- the finite element side: external operator, SNES
+  solve, specimens, meshes, output (needs DOLFINx, imported explicitly).
+
+The flat module names of earlier versions (``h3d_fenicsx.drivers``,
+``h3d_fenicsx.mesh``, ...) still import (:mod:`h3d_fenicsx._aliases`).
 """
+
+from h3d_fenicsx import _aliases
+
+_aliases.install()
 
 __version__ = "0.1.0"

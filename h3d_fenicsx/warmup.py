@@ -24,9 +24,9 @@ def _exercise(material, n=2) -> None:
 
 
 def main() -> None:
-    from h3d_fenicsx.elastic import LinearElastic
-    from h3d_fenicsx.h3d import H3DMaterial
-    from h3d_fenicsx.parameters import default_parameters
+    from h3d_fenicsx.law.elastic import LinearElastic
+    from h3d_fenicsx.law.h3d import H3DMaterial
+    from h3d_fenicsx.law.parameters import default_parameters
 
     t0 = time.perf_counter()
     _exercise(LinearElastic(1e7, 0.3))

@@ -3,9 +3,17 @@
 The suite runs serially (``pytest tests``) and under MPI
 (``mpirun -n 2 pytest tests``); tests that need DOLFINx are skipped where it is
 not installed, so the kernel and driver tests run on any Python with Numba.
+
+Where the FE stack must be there (the image: ``tests/run_suite.sh`` sets
+``H3D_REQUIRE_FEM=1``), a skip would hide a broken install behind a green suite,
+so there :func:`require` fails instead of skipping, every ``test_fe_*`` module must
+collect tests, and the only skips allowed are those whose reason starts with
+``"mpi:"`` (tests that run only serially or only under MPI).
 """
 
 import gc
+import importlib
+import os
 import shutil
 import subprocess
 import sys
@@ -16,6 +24,18 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 MESHES = REPO / "meshes"
+#: Set by tests/run_suite.sh: the FE stack must be installed, nothing may be skipped for it.
+REQUIRE_FEM = os.environ.get("H3D_REQUIRE_FEM") == "1"
+
+
+def require(module: str):
+    """Import ``module``; skip the test (module) without it, or fail if H3D_REQUIRE_FEM=1."""
+    if not REQUIRE_FEM:
+        return pytest.importorskip(module)
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise RuntimeError(f"H3D_REQUIRE_FEM=1 but {module} does not import: {exc}") from exc
 
 
 def run_demo(output, *args, ranks=None, timeout=300):
@@ -57,6 +77,31 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if not item.path.name.startswith("test_fe_"):
             item.add_marker(pytest.mark.serial)
+    if REQUIRE_FEM:
+        collected = {item.path.name for item in items}
+        empty = sorted(p.name for p in Path(__file__).parent.glob("test_fe_*.py")
+                       if p.name not in collected)
+        selected_fe = config.getoption("-m", "") in ("", "not serial")
+        if empty and selected_fe and not config.getoption("keyword"):
+            raise pytest.UsageError(f"H3D_REQUIRE_FEM=1 but no test collected from {empty}")
+
+
+_SKIPPED: list[tuple[str, str]] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped:
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        _SKIPPED.append((report.nodeid, reason.removeprefix("Skipped: ")))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """With H3D_REQUIRE_FEM=1, a skip other than an ``mpi:`` one fails the run."""
+    bad = [(node, why) for node, why in _SKIPPED if not why.startswith("mpi:")]
+    if REQUIRE_FEM and bad:
+        for node, why in bad:
+            print(f"\nH3D_REQUIRE_FEM=1: {node} was skipped ({why})")
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture(autouse=True)

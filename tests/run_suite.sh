@@ -9,6 +9,9 @@ set -u
 cd "$(dirname "$0")/.."
 limit=${SUITE_TIMEOUT:-1500}
 status=0
+# The FE stack is required here: a test that would be skipped for want of it fails
+# instead, and so does a test_fe_* module that collects nothing (tests/conftest.py).
+export H3D_REQUIRE_FEM=1
 
 echo "== serial: pytest tests"
 start=$(date +%s)

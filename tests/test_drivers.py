@@ -1,8 +1,8 @@
-"""Tests of the material-point drivers (h3d_fenicsx.drivers).
+"""Tests of the material-point drivers (h3d_fenicsx.point.drivers).
 
 Linear elasticity gives exact answers for every test; small toy laws check the
 cut-and-retry logic and the event loop; the 3D-H tests run when the kernel
-(h3d_fenicsx.h3d) is present.
+(h3d_fenicsx.law.h3d) is present.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import sys
 import numpy as np
 import pytest
 
-from h3d_fenicsx import drivers as dr
-from h3d_fenicsx.elastic import LinearElastic
-from h3d_fenicsx.material import Material
+from h3d_fenicsx.law.elastic import LinearElastic
+from h3d_fenicsx.law.material import Material
+from h3d_fenicsx.point import drivers as dr
 
 E, NU = 80e6, 0.3
 K = E / (3 * (1 - 2 * NU))
@@ -108,7 +108,7 @@ def test_mixed_path_shear(elastic):
 
 def test_cli_gives_the_python_numbers(elastic, tmp_path):
     out = tmp_path / "cli"
-    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "elastic",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "elastic",
            "--young", str(E), "--poisson", str(NU), "--p0", str(P0), "--n-iso", "20",
            "--eps-max", "0.003", "--d-eps", "1e-4", "--axis", "x3", "--out", str(out),
            "--no-png"]
@@ -123,7 +123,7 @@ def test_cli_gives_the_python_numbers(elastic, tmp_path):
 
 
 def test_cli_bad_input_names_the_value(tmp_path):
-    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "elastic",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "elastic",
            "--p0", "-5", "--out", str(tmp_path / "x"), "--no-png"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 2
@@ -325,7 +325,7 @@ def test_h3d_one_implicit_substep_is_converged():
     # Measured: 0.46 / 0.44 % of the peak in q, 5e-5 / 3e-5 in eps_v (x1 / x3); the
     # explicit update this replaced gave 13.8 / 12.9 % and 1.8e-3 / 1.4e-3 (1 against
     # 20 sub-steps).
-    from h3d_fenicsx.parameters import default_parameters
+    from h3d_fenicsx.law.parameters import default_parameters
 
     par = default_parameters().with_overrides(orientations="turned:24x24x24+sym")
     for axis in ("x1", "x3"):
@@ -368,12 +368,12 @@ def test_h3d_calibrated_defaults_large_strain_ratio(p0):
 
 def test_h3d_cli_gives_the_python_numbers(tmp_path):
     out = tmp_path / "h3d"
-    cmd = [sys.executable, "-m", "h3d_fenicsx.drivers", "drained", "--material", "h3d",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "h3d",
            "--p0", "150e3", "--eps-max", "0.004", "--d-eps", "2e-4", "--axis", "x2",
            "--orientations", "turned:8x8x8+sym", "--out", str(out), "--no-png"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     cli = dr.read_csv(out.with_suffix(".csv"))
-    from h3d_fenicsx.parameters import default_parameters
+    from h3d_fenicsx.law.parameters import default_parameters
 
     mat = dr.make_h3d_material(default_parameters().with_overrides(
         orientations="turned:8x8x8+sym"))
@@ -400,7 +400,7 @@ def test_h3d_fe_demo_fidelity_within_2_percent_of_the_fine_reference():
     spec.loader.exec_module(demo)
     d_eps = demo.DEFAULTS["step"] / 100.0
     assert "orientations" not in demo.DEFAULTS and "substeps" not in demo.DEFAULTS  # shipped
-    from h3d_fenicsx.parameters import default_parameters
+    from h3d_fenicsx.law.parameters import default_parameters
 
     fine = default_parameters().with_overrides(orientations="turned:48x48x48+sym")
     ref = dr.isotropic_then_drained(dr.make_h3d_material(fine), 200e3, 0.25, 1e-4, axis="x3")

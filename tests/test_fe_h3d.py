@@ -3,17 +3,17 @@
 
 import numpy as np
 import pytest
-from conftest import run_demo
+from conftest import require, run_demo
 
-dolfinx = pytest.importorskip("dolfinx")
+dolfinx = require("dolfinx")
 
 from mpi4py import MPI  # noqa: E402
 
-from h3d_fenicsx import drivers  # noqa: E402
-from h3d_fenicsx.h3d import H3DMaterial  # noqa: E402
-from h3d_fenicsx.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.solver import LoadStepper  # noqa: E402
-from h3d_fenicsx.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
+from h3d_fenicsx.fem.solver import LoadStepper  # noqa: E402
+from h3d_fenicsx.fem.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
+from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
+from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
+from h3d_fenicsx.point import drivers  # noqa: E402
 
 P0 = 200e3
 #: A set fine enough to keep a load-carrying core to 10 % and cheap enough for tests.
@@ -50,10 +50,13 @@ def test_homogeneous_specimen_equals_material_point(comm, small_mesh, shared_tmp
     assert stepper.n_failures == 0 and mp.cuts.sum() == 0
     np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
     assert fe["eps_a"][-1] >= 0.10 - 1e-12
+    # The homogeneous specimen is the material point: they agree to about 1e-8 (the
+    # Newton tolerances of the two solves), so 1e-6 of the peak in q and 1e-6 in strain
+    # and void ratio leave room for round-off while any real difference shows.
     q_scale = np.abs(mp.q).max()
-    assert np.abs(fe["q"] - mp.q).max() <= 0.005 * q_scale
-    assert np.abs(fe["eps_v"] - mp.eps_v).max() <= 1e-4
-    assert np.abs(fe["avg_void_ratio"] - mp.e).max() <= 1e-4
+    assert np.abs(fe["q"] - mp.q).max() <= 1e-6 * q_scale
+    assert np.abs(fe["eps_v"] - mp.eps_v).max() <= 1e-6
+    assert np.abs(fe["avg_void_ratio"] - mp.e).max() <= 1e-6
     # Buckling events: the same steps, the same number per point, at every step.
     assert mp.events.sum() > 0
     np.testing.assert_array_equal(fe["events"], n_points * mp.events)
@@ -61,7 +64,7 @@ def test_homogeneous_specimen_equals_material_point(comm, small_mesh, shared_tmp
     np.testing.assert_allclose(fe["q_avg"], fe["q"], atol=1e-6 * q_scale)
 
 
-@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="compares 1 rank with the MPI run")
+@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")
 def test_one_rank_and_two_ranks_agree_with_events(comm, small_mesh, shared_tmp, material_point):
     mp = material_point
     kw = dict(final_axial_strain=0.04)
@@ -160,7 +163,7 @@ def test_failed_step_restores_the_committed_state(comm, small_mesh, shared_tmp, 
     assert stepper.n_failures >= 1 and max(s.dt for s in more) <= material.threshold
 
 
-@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs the demo in a subprocess")
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -180,7 +183,7 @@ def test_demo_rejects_bad_input_before_the_mesh(args, message, tmp_path):
     assert "cells" not in result.stdout  # failed before the mesh was read
 
 
-@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs mpirun itself")
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs mpirun itself")
 def test_quick_demo_under_mpirun(tmp_path):
     result = run_demo(tmp_path, "--quick", "--final-strain", "3", ranks=2, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
@@ -191,7 +194,7 @@ def test_quick_demo_under_mpirun(tmp_path):
         assert (tmp_path / name).is_file()
     # The fields, read back from the file: smooth platens give a homogeneous
     # specimen, so every cell average equals the specimen average of the CSV.
-    h5py = pytest.importorskip("h5py")
+    h5py = require("h5py")
     with h5py.File(tmp_path / "fields.h5", "r") as f:
         last = max(f["Function/void_ratio"].keys(), key=lambda k: float(k.replace("_", ".")))
         assert np.isclose(float(last.replace("_", ".")), 0.03)

@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
+from conftest import require
 
-dolfinx = pytest.importorskip("dolfinx")
+dolfinx = require("dolfinx")
 
 import ufl  # noqa: E402
 from dolfinx import fem, mesh  # noqa: E402
@@ -11,9 +12,9 @@ from dolfinx.fem.petsc import assemble_matrix, assemble_vector  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
-from h3d_fenicsx.elastic import LinearElastic  # noqa: E402
-from h3d_fenicsx.material import mandel_from_tensor  # noqa: E402
-from h3d_fenicsx.operator import MaterialOperator, mandel_strain  # noqa: E402
+from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain  # noqa: E402
+from h3d_fenicsx.law.elastic import LinearElastic  # noqa: E402
+from h3d_fenicsx.law.material import mandel_from_tensor  # noqa: E402
 
 E, NU = 30e6, 0.27
 

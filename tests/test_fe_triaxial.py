@@ -3,16 +3,16 @@
 
 import numpy as np
 import pytest
-from conftest import run_demo
+from conftest import require, run_demo
 
-dolfinx = pytest.importorskip("dolfinx")
+dolfinx = require("dolfinx")
 
 from mpi4py import MPI  # noqa: E402
 
-from h3d_fenicsx.elastic import LinearElastic  # noqa: E402
-from h3d_fenicsx.output import read_history  # noqa: E402
-from h3d_fenicsx.solver import LoadStepper, StepFailure  # noqa: E402
-from h3d_fenicsx.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
+from h3d_fenicsx.fem.output import read_history  # noqa: E402
+from h3d_fenicsx.fem.solver import LoadStepper, StepFailure  # noqa: E402
+from h3d_fenicsx.fem.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
+from h3d_fenicsx.law.elastic import LinearElastic  # noqa: E402
 
 E, NU, P0 = 40e6, 0.25, 150e3
 
@@ -43,7 +43,7 @@ def test_elastic_triaxial_is_exact_at_every_step(comm, small_mesh, shared_tmp):
 
 
 def test_fields_read_back_from_file(comm, small_mesh, shared_tmp):
-    h5py = pytest.importorskip("h5py")
+    h5py = require("h5py")
     history, spec, _ = run_triaxial(comm, _settings(small_mesh, shared_tmp), LinearElastic(E, NU))
     comm.barrier()
     if comm.rank != 0:
@@ -72,7 +72,7 @@ def test_fields_read_back_from_file(comm, small_mesh, shared_tmp):
     assert (shared_tmp / "run.json").is_file()
 
 
-@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="compares 1 rank with the MPI run")
+@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")
 def test_one_rank_and_all_ranks_agree(comm, small_mesh, shared_tmp):
     kw = dict(final_axial_strain=0.012, axial_step=3e-3)
     par, _, _ = run_triaxial(comm, _settings(small_mesh, shared_tmp / "par", **kw),
@@ -112,7 +112,7 @@ def test_failed_step_is_cut_back_and_never_committed(comm, small_mesh, shared_tm
     op = spec.operator
     state_before, u_before = op.state0.copy(), spec.u.x.array.copy()
     ok, info = stepper.try_step(0.0, 4e-3)
-    assert not ok and "NAN" in info["why"].upper()
+    assert not ok and "NAN" in info.why.upper()
     # The committed state is the one before the failed attempt, exactly.
     np.testing.assert_array_equal(op.state0, state_before)
     np.testing.assert_array_equal(op.state1, state_before)
@@ -161,7 +161,7 @@ def test_bad_inputs_name_the_value(comm, small_mesh, shared_tmp):
             _settings(small_mesh, shared_tmp, confining_pressure=p0).validate()
 
 
-@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs the demo in a subprocess")
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from h3d_fenicsx import kernel as K
-from h3d_fenicsx.h3d import H3DMaterial
-from h3d_fenicsx.kernel_numpy import numpy_update
-from h3d_fenicsx.material import mandel_from_tensor, tensor_from_mandel
-from h3d_fenicsx.orientations import orientation_set
-from h3d_fenicsx.parameters import H3DParameters
+from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law.h3d import H3DMaterial
+from h3d_fenicsx.law.kernel_numpy import numpy_update
+from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
+from h3d_fenicsx.law.orientations import orientation_set
+from h3d_fenicsx.law.parameters import H3DParameters
 
 # A fixed set (the calibration's starting point), so that these numerical checks
 # do not move when the shipped defaults are recalibrated.

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from h3d_fenicsx.material import mandel_from_tensor, tensor_from_mandel
-from h3d_fenicsx.orientations import (
+from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
+from h3d_fenicsx.law.orientations import (
     ALIASES,
     euler_rotation,
     orientation_set,

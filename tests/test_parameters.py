@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from h3d_fenicsx.parameters import (
+from h3d_fenicsx.law.parameters import (
     E0_MAX,
     E0_MIN,
     H3DParameters,

@@ -40,10 +40,10 @@ from dolfinx import fem
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
-from h3d_fenicsx.material import Material
-from h3d_fenicsx.mesh import BOTTOM, LATERAL, TOP, read_specimen
-from h3d_fenicsx.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
+from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.law.material import Material
 
 
 @dataclasses.dataclass
@@ -51,7 +51,7 @@ class TriaxialSettings:
     """Options of the FE triaxial test (SI units; strains as fractions).
 
     Attributes:
-        mesh: The specimen mesh (``.msh``, see :mod:`h3d_fenicsx.mesh`).
+        mesh: The specimen mesh (``.msh``, see :mod:`h3d_fenicsx.fem.mesh`).
         confining_pressure: p0 (Pa), > 0.
         final_axial_strain: Axial strain at the end (fraction), in (0, 0.5].
         axial_step: First axial strain increment.
@@ -114,7 +114,7 @@ class TriaxialSettings:
         if not Path(self.mesh).is_file():
             raise FileNotFoundError(
                 f"mesh file {str(self.mesh)!r} does not exist; generate one with "
-                f"'python -m h3d_fenicsx.mesh {self.mesh}' or use one of meshes/*.msh"
+                f"'python -m h3d_fenicsx.fem.mesh {self.mesh}' or use one of meshes/*.msh"
             )
 
 
@@ -293,7 +293,7 @@ def run_triaxial(
     Raises:
         StepFailure: The run collapsed; the outputs so far are written.
     """
-    from h3d_fenicsx.output import (
+    from h3d_fenicsx.fem.output import (
         FieldWriter,
         HistoryWriter,
         file_sha256,
@@ -406,7 +406,8 @@ def run_triaxial(
         if fields is not None:
             fields.write_final(history.rows[-1]["eps_a"])
             fields.close()
-        cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v")}
+        cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
+                if c in history.columns}
         if comm.rank == 0 and len(cols["eps_a"]) > 1:
             plot_history(out / "history.png", cols,
                          title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")

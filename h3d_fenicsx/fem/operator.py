@@ -1,6 +1,6 @@
 """A batched material as a quadrature-space external operator of DOLFINx.
 
-:class:`MaterialOperator` wraps any :class:`h3d_fenicsx.material.Material`
+:class:`MaterialOperator` wraps any :class:`h3d_fenicsx.law.material.Material`
 into a :class:`dolfinx_external_operator.FEMExternalOperator` ``sigma(deps)``
 whose operand is the Mandel strain increment of the step, ``deps =
 eps(Du)``, and whose derivative is the consistent tangent. Both come from one
@@ -34,7 +34,7 @@ from dolfinx_external_operator import (
 )
 from mpi4py import MPI
 
-from h3d_fenicsx.material import Material
+from h3d_fenicsx.law.material import Material
 
 _SQRT2 = math.sqrt(2.0)
 

@@ -2,18 +2,19 @@
 
 :class:`StepSolver` wraps DOLFINx 0.11's SNES-based
 :class:`dolfinx.fem.petsc.NonlinearProblem` around the residual of a
-:class:`~h3d_fenicsx.operator.MaterialOperator`, with the material update
+:class:`~h3d_fenicsx.fem.operator.MaterialOperator`, with the material update
 called before every residual assembly. ``NonlinearProblem.solve`` neither
 raises on divergence nor restores ``du``: :meth:`StepSolver.solve` therefore
 checks the SNES and KSP converged reasons itself and accepts only
 residual-norm convergence (step-norm convergence is switched off).
 
-:class:`LoadStepper` drives a load parameter from ``t0`` to ``t1`` in steps
-that are cut back on failure and grown after easy steps. A step is atomic:
-the load increment, then the event loop of the material (commit flagged
-events, re-equilibrate at the same load, repeat) either all converge and are
-committed, or the displacement, the material state and the stress coefficient
-are restored to the last converged state and the step is retried smaller.
+:class:`LoadStepper` drives a load parameter from ``t0`` to ``t1`` with the
+package's one step controller (:mod:`h3d_fenicsx.stepping`: cut-back, growth,
+the event loop and re-equilibration by continuation, shared with the
+material-point drivers); :class:`SpecimenStep` is what one solve of the
+specimen is to it: a step is atomic, and on failure the displacement, the
+material state and the stress coefficient are restored to the last converged
+state.
 """
 
 from __future__ import annotations
@@ -34,7 +35,10 @@ from dolfinx.fem.petsc import (
 )
 from petsc4py import PETSc
 
-from h3d_fenicsx.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo, Timers
+
+__all__ = ["LoadStepper", "SpecimenStep", "StepFailure", "StepInfo", "StepSolver", "Timers"]
 
 #: SNES reasons accepted as convergence: the residual norm, absolute or relative.
 ACCEPTED_REASONS = (
@@ -49,10 +53,6 @@ def reason_name(reason: int, kind=PETSc.SNES.ConvergedReason) -> str:
         if not name.startswith("_") and getattr(kind, name) == reason:
             return name
     return str(reason)
-
-
-class StepFailure(RuntimeError):
-    """A load step could not be completed even with the smallest increment."""
 
 
 @dataclasses.dataclass
@@ -70,13 +70,6 @@ class SolveResult:
             f"SNES {reason_name(self.reason)} after {self.iterations} iterations, "
             f"KSP {reason_name(self.ksp_reason, PETSc.KSP.ConvergedReason)}"
         )
-
-
-class Timers(dict):
-    """Accumulated wall time per phase (s)."""
-
-    def add(self, name: str, seconds: float) -> None:
-        self[name] = self.get(name, 0.0) + seconds
 
 
 class StepSolver:
@@ -233,40 +226,108 @@ class StepSolver:
         return SolveResult(ok, its, reason, ksp_reason, list(self._norms))
 
 
-@dataclasses.dataclass
-class StepInfo:
-    """What one committed load step did."""
-
-    index: int
-    t: float
-    dt: float
-    iterations: int
-    event_rounds: int
-    events: int
-    attempts: int
-    residual_norms: list[float]
-    wall: float
-    reequilibration_cuts: int = 0
-
-
-class LoadStepper:
-    """Adaptive load stepping with cut-back, growth and the material event loop.
+class SpecimenStep:
+    """The FE solve of a load step as a :class:`~h3d_fenicsx.stepping.SteppedProblem`.
 
     Args:
         solver: The step solver.
-        u: Committed total displacement (``u += du`` after each solve).
-        set_load: ``set_load(t_start, t_end)`` sets the Dirichlet increments of
-            ``du`` for the step from ``t_start`` to ``t_end`` and the loads at
-            ``t_end``; called with ``t_start == t_end`` for re-equilibration.
-        dt: First increment of the load parameter.
-        dt_min: Smallest increment; below it the run stops with StepFailure.
-        dt_max: Largest increment.
-        grow: Factor applied after an easy step (<= easy_iterations Newton its).
-        cut: Factor applied after a failure.
-        easy_iterations: Newton iterations that count as easy.
-        max_event_rounds: Bound of the event loop of one step.
-        log: Callable receiving progress messages (e.g. print on rank 0).
-        predictor: Start Newton from the previous increment, scaled to ``dt``.
+        u: Committed total displacement (``u += du`` after each converged solve).
+        set_load: ``set_load(t_start, t_end)`` sets the Dirichlet increments of ``du``
+            for the step from ``t_start`` to ``t_end`` and the loads at ``t_end``; called
+            with ``t_start == t_end`` for re-equilibration.
+        predictor: Start Newton from the previous step's increment, scaled to ``dt``.
+            The drained response of the 3D-H law with a frozen buckled set is piecewise
+            smooth and its equilibrium need not be unique; starting every step the same
+            way (as the material-point drivers do) follows the branch continued from the
+            previous step.
+    """
+
+    def __init__(self, solver: StepSolver, u: fem.Function,
+                 set_load: Callable[[float, float], None], predictor: bool = True):
+        self.solver = solver
+        self.operator = solver.operator
+        self.u = u
+        self.set_load = set_load
+        self.predictor = predictor
+        self._t_end = 0.0
+        self._previous = None  # (du of the last committed load increment, its dt)
+        self._candidate = None
+
+    def snapshot(self):
+        return self.u.x.array.copy(), self.operator.state0.copy()
+
+    def restore(self, snap) -> None:
+        u_saved, state_saved = snap
+        self.u.x.array[:] = u_saved
+        self.u.x.scatter_forward()
+        self.solver.du.x.array[:] = 0.0
+        self.operator.set_state(state_saved)
+
+    def _solve_and_commit(self, guess=None) -> tuple[Attempt, np.ndarray | None]:
+        """Solve for ``du`` from ``guess``; if converged, ``u += du`` and commit the state.
+
+        Returns the attempt and (if converged) a copy of the converged ``du``.
+        """
+        du = self.solver.du
+        du.x.array[:] = 0.0 if guess is None else guess
+        result = self.solver.solve()
+        converged_du = None
+        if result.converged:
+            converged_du = du.x.array.copy()
+            self.u.x.array[:] += du.x.array
+            self.u.x.scatter_forward()
+            self.operator.advance()
+        du.x.array[:] = 0.0
+        why = "" if result.converged else result.describe()
+        return Attempt(result.converged, result.iterations, 0, why,
+                       result.residual_norms), converged_du
+
+    def solve_increment(self, t: float, dt: float) -> Attempt:
+        self.set_load(t, t + dt)
+        self._t_end = t + dt
+        guess = None
+        if self.predictor and self._previous is not None:
+            guess = self._previous[0] * (dt / self._previous[1])
+        attempt, du = self._solve_and_commit(guess)
+        self._candidate = None if du is None else (du, dt)
+        return attempt
+
+    def solve_rest(self, fraction: float) -> Attempt:
+        """Solve ``F(du) + (1 - fraction) r_c = 0`` at the current loads, where ``r_c``
+        is the out-of-balance force of the committed state."""
+        self.set_load(self._t_end, self._t_end)
+        scale = 1.0 - fraction
+        self.solver.offset = (self.solver.out_of_balance(), scale) if scale else None
+        try:
+            attempt, _ = self._solve_and_commit()
+        finally:
+            self.solver.offset = None
+        if not attempt.converged:
+            attempt.why += "; residual norms " + ", ".join(
+                f"{r:.2e}" for r in attempt.residual_norms)
+        return attempt
+
+    def pending_events(self) -> int:
+        return self.operator.pending_events()
+
+    def commit_events(self) -> int:
+        return self.operator.commit_events()
+
+    def step_done(self, t: float, dt: float) -> None:
+        if self._candidate is not None:
+            self._previous = self._candidate
+
+
+class LoadStepper(StepController):
+    """The FE load stepping: :class:`~h3d_fenicsx.stepping.StepController` on the specimen.
+
+    Args:
+        solver: The step solver.
+        u: Committed total displacement.
+        set_load: See :class:`SpecimenStep`.
+        dt, dt_min, dt_max, grow, cut, easy_iterations, max_event_rounds, log: See
+            :class:`~h3d_fenicsx.stepping.StepController`.
+        predictor: See :class:`SpecimenStep`.
     """
 
     def __init__(
@@ -284,173 +345,6 @@ class LoadStepper:
         log: Callable[[str], None] | None = None,
         predictor: bool = True,
     ):
-        if not (dt > 0 and dt_min > 0 and dt_min <= dt):
-            raise ValueError(f"need 0 < dt_min <= dt, got dt = {dt}, dt_min = {dt_min}")
-        self.solver = solver
-        self.operator = solver.operator
-        self.u = u
-        self.set_load = set_load
-        self.dt = dt
-        self.dt_min = dt_min
-        self.dt_max = dt_max if dt_max is not None else dt
-        self.grow = grow
-        self.cut = cut
-        self.easy_iterations = easy_iterations
-        self.max_event_rounds = max_event_rounds
-        self.log = log or (lambda msg: None)
-        self.timers = solver.timers
-        self.n_failures = 0
-        #: Start each load step from the previous step's increment (scaled).
-        self.predictor = predictor
-        self._previous = None
-        self._converged_du = None
-        #: The committed steps of the last :meth:`run`.
-        self.history: list[StepInfo] = []
-        #: Halvings allowed in the re-equilibration after events (as the drivers' max_cuts).
-        self.max_reequilibration_cuts = 12
-
-    # -- committed-state snapshot --------------------------------------------
-    def _snapshot(self):
-        return self.u.x.array.copy(), self.operator.state0.copy()
-
-    def _restore(self, snap) -> None:
-        u_saved, state_saved = snap
-        self.u.x.array[:] = u_saved
-        self.u.x.scatter_forward()
-        self.solver.du.x.array[:] = 0.0
-        self.operator.set_state(state_saved)
-
-    def _solve_and_commit(self, guess: np.ndarray | None = None) -> tuple[bool, object]:
-        du = self.solver.du
-        du.x.array[:] = 0.0 if guess is None else guess
-        result = self.solver.solve()
-        if result.converged:
-            self._converged_du = du.x.array.copy()
-            self.u.x.array[:] += du.x.array
-            self.u.x.scatter_forward()
-            self.operator.advance()
-        du.x.array[:] = 0.0
-        return result.converged, result
-
-    def try_step(self, t: float, dt: float) -> tuple[bool, dict]:
-        """One atomic attempt: load increment, then the event loop."""
-        snap = self._snapshot()
-        self.set_load(t, t + dt)
-        # Predictor: the previous load step's increment, scaled. The drained
-        # response of the 3D-H law with a frozen buckled set is piecewise
-        # smooth and its equilibrium need not be unique; starting every step
-        # the same way (as the material-point drivers do) follows the branch
-        # continued from the previous step.
-        guess = None
-        if self.predictor and self._previous is not None:
-            guess = self._previous[0] * (dt / self._previous[1])
-        ok, result = self._solve_and_commit(guess)
-        main_du = self._converged_du if ok else None
-        info = {"iterations": result.iterations, "norms": result.residual_norms, "rounds": 0,
-                "events": 0, "cuts": 0, "why": "" if ok else result.describe()}
-        if ok:
-            t_ev = time.perf_counter()
-            ok = self._event_loop(t + dt, info)
-            self.timers.add("event loop", time.perf_counter() - t_ev)
-        if not ok:
-            self._restore(snap)
-        elif main_du is not None:
-            self._previous = (main_du, dt)
-        return ok, info
-
-    def _event_loop(self, t: float, info: dict) -> bool:
-        """Commit pending events and re-equilibrate at the load ``t``, until none are left."""
-        while (pending := self.operator.pending_events()) > 0:
-            if info["rounds"] >= self.max_event_rounds:
-                info["why"] = (f"event loop did not settle in {self.max_event_rounds} rounds "
-                               f"({pending} events still pending)")
-                return False
-            info["events"] += self.operator.commit_events()
-            info["rounds"] += 1
-            self.set_load(t, t)
-            ok, why = self._reequilibrate(info)
-            if not ok:
-                info["why"] = f"re-equilibration after events: {why}"
-                return False
-        return True
-
-    def _reequilibrate(self, info: dict) -> tuple[bool, str]:
-        """Restore equilibrium at fixed loads after events, by continuation.
-
-        Buckling can make the stress jump so far that no Newton iterate reaches
-        equilibrium at once (in a drained test the lateral stress may jump
-        across the confining pressure). The out-of-balance force ``r_c`` of
-        the committed state is then removed in committed fractions: solve
-        ``F(du) + (1 - f / remaining) r_c = 0``, first with ``f = remaining``,
-        halving ``f`` on failure and doubling it again after a success, exactly
-        as the material-point drivers do with their stress targets. The
-        continuation stops early (successfully) as soon as new events are
-        pending, so the caller commits them first.
-        """
-        remaining, size, cuts = 1.0, 1.0, 0
-        try:
-            while remaining > 0.0:
-                f = min(size, remaining)
-                scale = 1.0 - f / remaining
-                self.solver.offset = (self.solver.out_of_balance(), scale) if scale else None
-                ok, result = self._solve_and_commit()
-                if not ok:
-                    cuts += 1
-                    info["cuts"] += 1
-                    if cuts > self.max_reequilibration_cuts:
-                        norms = ", ".join(f"{r:.2e}" for r in result.residual_norms)
-                        return False, (f"{result.describe()} with {f:.3g} of the out-of-balance "
-                                       f"force after {cuts - 1} cuts; residual norms {norms}")
-                    size = f * 0.5
-                    continue
-                remaining -= f
-                if remaining > 0.0 and self.operator.pending_events() > 0:
-                    return True, ""
-                size = min(1.0, 2.0 * size)
-        finally:
-            self.solver.offset = None
-        return True, ""
-
-    def run(self, t0: float, t1: float, on_step: Callable[[StepInfo], None] | None = None):
-        """Advance the load parameter from ``t0`` to ``t1``.
-
-        Returns:
-            The list of :class:`StepInfo` of the committed steps.
-
-        Raises:
-            StepFailure: The increment fell below ``dt_min``; the committed
-                state is the last converged one.
-        """
-        t, steps = t0, []
-        self.history = steps
-        dt = self.dt
-        span = t1 - t0
-        while t < t1 - 1e-12 * abs(span):
-            dt = min(dt, self.dt_max, t1 - t)
-            attempts = 0
-            wall0 = time.perf_counter()
-            while True:
-                attempts += 1
-                ok, info = self.try_step(t, dt)
-                if ok:
-                    break
-                self.n_failures += 1
-                new_dt = dt * self.cut
-                self.log(f"  step from t = {t:.6g} with dt = {dt:.3g} failed ({info['why']}); "
-                         f"retrying with dt = {new_dt:.3g}")
-                if new_dt < self.dt_min * (1 - 1e-12):
-                    raise StepFailure(
-                        f"load step from t = {t:.6g} failed with the minimum increment "
-                        f"dt = {dt:.3g} (dt_min = {self.dt_min:.3g}): {info['why']}"
-                    )
-                dt = new_dt
-            t += dt
-            step = StepInfo(len(steps) + 1, t, dt, info["iterations"], info["rounds"],
-                            info["events"], attempts, info["norms"], time.perf_counter() - wall0,
-                            info["cuts"])
-            steps.append(step)
-            if on_step is not None:
-                on_step(step)
-            if info["iterations"] <= self.easy_iterations and attempts == 1:
-                dt *= self.grow
-        return steps
+        super().__init__(SpecimenStep(solver, u, set_load, predictor), dt, dt_min, dt_max,
+                         grow=grow, cut=cut, easy_iterations=easy_iterations,
+                         max_event_rounds=max_event_rounds, log=log, timers=solver.timers)

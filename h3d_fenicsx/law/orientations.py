@@ -115,7 +115,7 @@ class OrientationSet:
 
 def mandel_rotation(p: np.ndarray) -> np.ndarray:
     """Mandel form ``R[..., 6, 6]`` of ``eps -> P eps P^T`` for rotations ``P[..., 3, 3]``."""
-    from h3d_fenicsx.material import mandel_from_tensor, tensor_from_mandel
+    from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 
     p = np.asarray(p, dtype=np.float64)
     basis = tensor_from_mandel(np.eye(6))  # [6 (column j), 3, 3]
@@ -276,12 +276,6 @@ def _parse(name: str) -> tuple[str, tuple[int, ...], bool]:
 def check_orientation_name(name: str) -> None:
     """Raise ValueError (listing the valid names) if ``name`` is not a valid set name."""
     _parse(name)
-
-
-def available_orientation_sets() -> list[str]:
-    """The aliases and the name patterns accepted by :func:`orientation_set`."""
-    return [*ALIASES, "product:NPHIxNTHETAxNPSI", "turned:NPHIxNTHETAxNPSI", "axisym:NPHIxNPSI",
-            "<any of these>+sym"]
 
 
 _CACHE: dict[str, OrientationSet] = {}

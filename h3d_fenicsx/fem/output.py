@@ -156,30 +156,13 @@ def write_metadata(path: Path, comm, **sections) -> None:
 
 
 def plot_history(path: Path, history: dict[str, np.ndarray], title: str = "") -> None:
-    """PNG of q, eps_v and q/p against the axial strain (percent)."""
-    import matplotlib
+    """PNG of a run's history: q, eps_v, q/p and the mean void ratio against eps_a,
+    q-p and e-log p (:func:`h3d_fenicsx.plotting.plot_triaxial`)."""
+    from h3d_fenicsx.plotting import plot_triaxial
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ea = 100 * history["eps_a"]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    axes[0].plot(ea, history["q"] / 1e3, "-o", ms=2)
-    axes[0].set_ylabel("q (kPa)")
-    axes[1].plot(ea, 100 * history["eps_v"], "-o", ms=2)
-    axes[1].set_ylabel("volumetric strain (%) (+ = contraction)")
-    axes[1].invert_yaxis()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        axes[2].plot(ea, history["q"] / history["p"], "-o", ms=2)
-    axes[2].set_ylabel("q / p")
-    for ax in axes:
-        ax.set_xlabel("axial strain (%)")
-        ax.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    curve = {k: history[k] for k in ("eps_a", "q", "p", "eps_v")}
+    curve["e"] = history.get("avg_void_ratio")
+    plot_triaxial(path, [curve], title=title)
 
 
 def rank0_print(comm=MPI.COMM_WORLD):

@@ -18,7 +18,7 @@ the two end faces are mesh vertices (an embedded point, extruded), and so is
 the point ``(D/2, 0, 0)`` on the bottom rim: the rigid-body constraints of the
 smooth-platen test use them.
 
-Generate the stored meshes with ``python -m h3d_fenicsx.mesh`` (see ``--help``).
+Generate the stored meshes with ``python -m h3d_fenicsx.fem.mesh`` (see ``--help``).
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def read_specimen(path: str | Path, comm):
     if not path.is_file():
         raise FileNotFoundError(
             f"mesh file {str(path)!r} does not exist; generate one with "
-            f"'python -m h3d_fenicsx.mesh {path}' or pick one of meshes/*.msh"
+            f"'python -m h3d_fenicsx.fem.mesh {path}' or pick one of meshes/*.msh"
         )
     import gmsh
 
@@ -168,7 +168,7 @@ def read_specimen(path: str | Path, comm):
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(
-        prog="python -m h3d_fenicsx.mesh", description="Mesh a cylindrical triaxial specimen."
+        prog="python -m h3d_fenicsx.fem.mesh", description="Mesh a cylindrical triaxial specimen."
     )
     parser.add_argument("output", type=Path, help="output .msh file")
     parser.add_argument("--diameter", type=float, default=DEFAULT_DIAMETER, help="D in m")

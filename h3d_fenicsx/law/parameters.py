@@ -133,7 +133,7 @@ class H3DParameters:
         e0: Initial void ratio, in [0.40509, 1.08944] (eq. 20).
         r_g: Grain radius (m), > 0.
         orientations: Name of the orientation set (see
-            :func:`h3d_fenicsx.orientations.orientation_set`), e.g. ``"default"`` or
+            :func:`h3d_fenicsx.law.orientations.orientation_set`), e.g. ``"default"`` or
             ``"product:8x8x8"``.
         localisation: ``"normal"`` (default, ``dl_i = (P deps P^T)_ii l_i``) or
             ``"literal"`` (eq. 6 as printed).
@@ -196,7 +196,7 @@ class H3DParameters:
             raise ValueError(
                 f"orientations = {self.orientations!r} is not allowed: it must be a set name"
             )
-        from h3d_fenicsx.orientations import check_orientation_name
+        from h3d_fenicsx.law.orientations import check_orientation_name
 
         check_orientation_name(self.orientations)  # raises listing the valid names
         if self.localisation not in LOCALISATIONS:

@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from h3d_fenicsx.material import Material, check_update_arrays
+from h3d_fenicsx.law.material import Material, check_update_arrays
 
 #: State layout per point: stress (Mandel, 6) then total strain (Mandel, 6).
 _STRESS = slice(0, 6)

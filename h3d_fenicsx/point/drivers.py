@@ -3,7 +3,7 @@
 The drivers run one material point through the classical element tests of soil
 mechanics -- isotropic compression, drained and undrained (constant volume)
 triaxial compression, oedometric compression and a general mixed stress/strain
-path -- using only the batched interface of :mod:`h3d_fenicsx.material`. They
+path -- using only the batched interface of :mod:`h3d_fenicsx.law.material`. They
 are the reference the finite element solve is compared with, step for step, so
 they follow the FE bookkeeping exactly:
 
@@ -17,7 +17,7 @@ they follow the FE bookkeeping exactly:
   state, down to a minimum fraction, after which :class:`ConvergenceError` is
   raised -- a non-converged state is never committed;
 * laws with discontinuous events (buckling of meso-structures in the 3D-H law,
-  see the module docstring of :mod:`h3d_fenicsx.material`) are driven by the
+  see the module docstring of :mod:`h3d_fenicsx.law.material`) are driven by the
   event loop of the kernel issue: solve with the event set frozen -> commit ->
   ``pending_events`` -> ``commit_events`` on the committed state ->
   re-equilibrate at the same strain of the strain-controlled components (zero
@@ -36,13 +36,13 @@ Stresses are in Pa.
 
 Usage from Python::
 
-    from h3d_fenicsx.drivers import isotropic_then_drained
+    from h3d_fenicsx.point.drivers import isotropic_then_drained
     res = isotropic_then_drained(material, p0=200e3, eps_a_max=0.25, d_eps=1e-4)
     res.q, res.eps_v, res.e       # arrays, one entry per step (entry 0 = start)
 
 and from the command line::
 
-    python -m h3d_fenicsx.drivers drained --material elastic --p0 200e3 \
+    python -m h3d_fenicsx.point.drivers drained --material elastic --p0 200e3 \
         --eps-max 0.01 --d-eps 1e-4 --out results/drained
 
 (``h3d-point`` is the same entry point once the package is installed.)
@@ -61,9 +61,10 @@ from pathlib import Path
 
 import numpy as np
 
-from h3d_fenicsx import parameters as h3d_parameters
-from h3d_fenicsx.h3d import H3DMaterial
-from h3d_fenicsx.material import Material
+from h3d_fenicsx.law import parameters as h3d_parameters
+from h3d_fenicsx.law.h3d import H3DMaterial
+from h3d_fenicsx.law.material import Material
+from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo
 
 #: Loading axis name -> index of the axial normal component.
 AXES = {"x1": 0, "x2": 1, "x3": 2}
@@ -74,8 +75,6 @@ _SHEAR_INDEX = {(1, 2): 3, (0, 2): 4, (0, 1): 5}
 _SQRT2 = math.sqrt(2.0)
 #: Soil-tensor components (compression positive) from material Mandel components.
 _TO_SOIL = -np.array([1.0, 1.0, 1.0, 1.0 / _SQRT2, 1.0 / _SQRT2, 1.0 / _SQRT2])
-#: Names tried, in order, for the void ratio among the material's quantities.
-_VOID_RATIO_NAMES = ("void_ratio", "e")
 
 
 class DriverError(RuntimeError):
@@ -235,17 +234,6 @@ class DriverOptions:
 
 
 @dataclass
-class StepInfo:
-    """What one (full) step took."""
-
-    iterations: int = 0
-    evaluations: int = 0
-    events: int = 0
-    event_rounds: int = 0
-    cuts: int = 0
-
-
-@dataclass
 class PointResults:
     """Per-step record of a material-point run (entry 0 = the starting state).
 
@@ -369,6 +357,12 @@ def read_csv(path) -> dict[str, np.ndarray]:
 class PointDriver:
     """Drives one material point through a sequence of steps (see module docstring).
 
+    Each :meth:`step` runs the package's step controller
+    (:class:`h3d_fenicsx.stepping.StepController`, shared with the FE solve) over the
+    fraction ``t`` in [0, 1] of the step: the driver is the controller's
+    :class:`~h3d_fenicsx.stepping.SteppedProblem`, one solve being a Newton iteration
+    on the unknown strain components.
+
     Args:
         material: Any :class:`Material`.
         state: Committed starting state, shape (1, m) or (m,); default the
@@ -399,6 +393,14 @@ class PointDriver:
         self._tan = np.zeros((1, 6, 6))
         self._st1 = np.zeros((1, m))
         self._predictor: dict[str, np.ndarray] = {}
+        self._candidate: tuple[str, np.ndarray] | None = None
+        self._control: StepControl | None = None
+        self._rest: StepControl | None = None
+        min_fraction = 0.5**self.options.max_cuts
+        self._controller = StepController(
+            self, dt=1.0, dt_min=min_fraction, dt_max=1.0, grow=2.0, cut=0.5,
+            easy_iterations=None, max_event_rounds=self.options.max_event_rounds,
+            min_rest_fraction=min_fraction)
 
     # -- one evaluation of the law ------------------------------------------------------
     def _evaluate(self, deps: np.ndarray):
@@ -463,82 +465,80 @@ class PointDriver:
                   abs(float(np.mean(self.stress[:3]))))
         return ref if ref > 0.0 else 1e-300
 
-    def _advance(self, control: StepControl, info: StepInfo, handle_events: bool) -> bool:
-        """Complete ``control`` from the committed state, cutting on failure.
+    def _solve_fraction(self, control: StepControl, frac: float, share: float) -> Attempt:
+        """Solve ``frac`` of ``control``'s prescribed strain while the controlled stresses
+        go ``share`` of the way from their committed values to the targets; commit if
+        converged (the only place the state changes)."""
+        current = control.rows @ self.stress
+        target = current + share * (control.target - current)
+        ref = self._reference(control, target)
+        ok, u, its, evals = self._solve(control, frac, target, ref)
+        if not ok:
+            why = (f"fraction {frac:.3g} of the step, prescribed strain increment "
+                   f"{np.array2string(control.fixed * frac, precision=3)}, stress target "
+                   f"{np.array2string(target, precision=6)}, tol {self.options.tol:g}, "
+                   f"{self.options.max_iter} iterations")
+            return Attempt(False, its, evals, why)
+        deps = control.fixed * frac + control.free @ u
+        self.state[...] = self._st1
+        self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+        self.strain = self.strain + deps
+        if control.predict and control.n_unknowns:
+            self._candidate = (control.key, u / frac)
+        return Attempt(True, its, evals)
 
-        After each committed sub-step the event loop runs (if ``handle_events``);
-        without it (re-equilibration), the step stops early when events are
-        pending so that the caller commits them first.
+    # -- the controller's problem (h3d_fenicsx.stepping.SteppedProblem) -----------------
+    def snapshot(self):
+        return self.state.copy(), self.stress.copy(), self.strain.copy()
 
-        Returns True if the step was completed, False if stopped at pending events.
+    def restore(self, snap) -> None:
+        state, stress, strain = snap
+        self.state[...] = state
+        self.stress, self.strain = stress.copy(), strain.copy()
+        self._candidate = None
+
+    def solve_increment(self, t: float, dt: float) -> Attempt:
+        # Stress targets are approached linearly from the committed value.
+        return self._solve_fraction(self._control, dt, dt / (1.0 - t))
+
+    def solve_rest(self, fraction: float) -> Attempt:
+        return self._solve_fraction(self._rest, fraction, fraction)
+
+    def pending_events(self) -> int:
+        return int(np.sum(self.material.pending_events(self.state)))
+
+    def commit_events(self) -> int:
+        n = int(self.material.commit_events(self.state))
+        self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+        return n
+
+    def step_done(self, t: float, dt: float) -> None:
+        if self._candidate is not None:
+            key, u = self._candidate
+            self._predictor[key] = u
+            self._candidate = None
+
+    # -- one step ---------------------------------------------------------------------
+    def step(self, control: StepControl) -> list[StepInfo]:
+        """Run one step (cut back and grown within it, with the event loop).
+
+        Returns:
+            The :class:`~h3d_fenicsx.stepping.StepInfo` of the committed fractions of
+            the step.
+
+        Raises:
+            ConvergenceError: the smallest fraction of the step failed; the state is the
+                one committed before it.
         """
-        opt = self.options
-        remaining = 1.0  # fraction of the step still to do (sums of powers of 2: exact)
-        size = 1.0
-        min_size = 0.5**opt.max_cuts
-        while remaining > 0.0:
-            f = min(size, remaining)
-            # Stress targets are approached linearly from the committed value.
-            current = control.rows @ self.stress
-            target = current + (f / remaining) * (control.target - current)
-            ref = self._reference(control, target)
-            ok, u, its, evals = self._solve(control, f, target, ref)
-            info.iterations += its
-            info.evaluations += evals
-            if not ok:
-                info.cuts += 1
-                if f <= min_size:
-                    lost = ("; the material point carries no stress any more (all its "
-                            "load-carrying sub-structures are lost)"
-                            if not np.any(self.stress) else "")
-                    raise ConvergenceError(
-                        f"step '{control.key}' did not converge with the smallest increment "
-                        f"(fraction {f:.3g} of the step, prescribed strain increment "
-                        f"{np.array2string(control.fixed * f, precision=3)}, stress target "
-                        f"{np.array2string(target, precision=6)}, tol {opt.tol:g}, "
-                        f"{opt.max_iter} iterations); the state was not committed{lost}"
-                    )
-                size = f * 0.5
-                continue
-            # Converged: commit (the only place the state changes).
-            deps = control.fixed * f + control.free @ u
-            self.state[...] = self._st1
-            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
-            self.strain = self.strain + deps
-            if control.predict and control.n_unknowns:
-                self._predictor[control.key] = u / f
-            remaining -= f
-            if handle_events:
-                self._event_loop(control, info)
-            elif int(np.sum(self.material.pending_events(self.state))) > 0:
-                return False
-            size = min(1.0, 2.0 * size)  # grow back after an easy sub-step
-        return True
-
-    def _event_loop(self, control: StepControl, info: StepInfo) -> None:
-        """Commit pending events and re-equilibrate at the same strain, until none."""
-        rest = control.at_rest()
-        rounds = 0
-        while True:
-            pending = int(np.sum(self.material.pending_events(self.state)))
-            if pending == 0:
-                return
-            rounds += 1
-            if rounds > self.options.max_event_rounds:
-                raise DriverError(
-                    f"event loop did not settle after {self.options.max_event_rounds} rounds "
-                    f"({pending} events still pending) in step '{control.key}'"
-                )
-            info.events += int(self.material.commit_events(self.state))
-            info.event_rounds += 1
-            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
-            self._advance(rest, info, handle_events=False)
-
-    def step(self, control: StepControl) -> StepInfo:
-        """Run one step (with cuts and the event loop); return what it took."""
-        info = StepInfo()
-        self._advance(control, info, handle_events=True)
-        return info
+        self._control, self._rest = control, control.at_rest()
+        try:
+            return self._controller.run(0.0, 1.0)
+        except StepFailure as exc:
+            lost = ("; the material point carries no stress any more (all its "
+                    "load-carrying sub-structures are lost)" if not np.any(self.stress) else "")
+            raise ConvergenceError(
+                f"step '{control.key}' did not converge with the smallest increment "
+                f"({exc.why}); the state was not committed{lost}") from None
 
     def quantities(self) -> dict[str, float]:
         return {k: float(np.asarray(v).reshape(-1)[0])
@@ -548,6 +548,23 @@ class PointDriver:
 # --------------------------------------------------------------------------------------
 # Recording
 # --------------------------------------------------------------------------------------
+
+
+@dataclass
+class _StepCounts:
+    """The work of one recorded step, summed over its controller steps."""
+
+    iterations: int = 0
+    evaluations: int = 0
+    events: int = 0
+    event_rounds: int = 0
+    cuts: int = 0
+
+    @classmethod
+    def of(cls, infos: list[StepInfo]) -> _StepCounts:
+        return cls(sum(i.total_iterations for i in infos), sum(i.evaluations for i in infos),
+                   sum(i.events for i in infos), sum(i.event_rounds for i in infos),
+                   sum(i.cuts for i in infos))
 
 
 class _Recorder:
@@ -560,10 +577,12 @@ class _Recorder:
         self.initial_state = driver.state.copy()
         self.rows: list = []
         self.t0 = time.perf_counter()
-        self.add(StepInfo())
+        self.add([])
 
-    def add(self, info: StepInfo) -> None:
+    def add(self, infos: list[StepInfo]) -> None:
+        """Record the committed state after a step made of the controller steps ``infos``."""
         d = self.driver
+        info = _StepCounts.of(infos)
         self.rows.append((d.strain * _TO_SOIL, d.stress * _TO_SOIL, d.quantities(), info))
         every = d.options.progress_every
         n = len(self.rows) - 1
@@ -591,7 +610,7 @@ class _Recorder:
             qp = np.where(p != 0.0, q / np.where(p != 0.0, p, 1.0), np.nan)
         names = list(self.rows[0][2])
         quants = {k: np.array([r[2][k] for r in self.rows]) for k in names}
-        e = next((quants[k] for k in _VOID_RATIO_NAMES if k in quants), None)
+        e = quants.get("void_ratio")
         infos = [r[3] for r in self.rows]
 
         def ints(name):
@@ -667,6 +686,22 @@ def _n_increments(eps_a_max: float, d_eps: float) -> int:
 def _lateral(a: int) -> tuple[int, int]:
     r = [i for i in range(3) if i != a]
     return r[0], r[1]
+
+
+def _axial_setup(material: Material, state, eps_a_max, d_eps, axis: str,
+                 options: DriverOptions | None, strain):
+    """The checks and the driver common to the strain-controlled axial tests.
+
+    Returns:
+        ``(a, n, opt, drv)``: the axis index, the number of increments, the options and
+        the :class:`PointDriver` at the starting state.
+    """
+    a = _check_axis(axis)
+    eps_a_max = _check_positive("eps_a_max", eps_a_max)
+    d_eps = _check_positive("d_eps", d_eps)
+    n = _n_increments(eps_a_max, d_eps)
+    opt = options or DriverOptions()
+    return a, n, opt, PointDriver(material, state, opt, strain)
 
 
 def _shear_control(opt: DriverOptions):
@@ -756,12 +791,7 @@ def drained_triaxial(material: Material, state, eps_a_max: float, d_eps: float,
         options: :class:`DriverOptions`.
         strain: Total strain of ``state`` (material convention).
     """
-    a = _check_axis(axis)
-    eps_a_max = _check_positive("eps_a_max", eps_a_max)
-    d_eps = _check_positive("d_eps", d_eps)
-    n = _n_increments(eps_a_max, d_eps)
-    opt = options or DriverOptions()
-    drv = PointDriver(material, state, opt, strain)
+    a, n, opt, drv = _axial_setup(material, state, eps_a_max, d_eps, axis, options, strain)
     r1, r2 = _lateral(a)
     if confining is None:
         confining = -0.5 * (drv.stress[r1] + drv.stress[r2])
@@ -796,12 +826,7 @@ def undrained_triaxial(material: Material, state, eps_a_max: float, d_eps: float
 
     Args: as :func:`drained_triaxial` (no confining pressure).
     """
-    a = _check_axis(axis)
-    eps_a_max = _check_positive("eps_a_max", eps_a_max)
-    d_eps = _check_positive("d_eps", d_eps)
-    n = _n_increments(eps_a_max, d_eps)
-    opt = options or DriverOptions()
-    drv = PointDriver(material, state, opt, strain)
+    a, n, opt, drv = _axial_setup(material, state, eps_a_max, d_eps, axis, options, strain)
     r1, r2 = _lateral(a)
     fixed = np.zeros(6)
     fixed[a] = -d_eps
@@ -830,12 +855,7 @@ def oedometric_compression(material: Material, state, eps_a_max: float, d_eps: f
 
     Args: as :func:`drained_triaxial` (no confining pressure).
     """
-    a = _check_axis(axis)
-    eps_a_max = _check_positive("eps_a_max", eps_a_max)
-    d_eps = _check_positive("d_eps", d_eps)
-    n = _n_increments(eps_a_max, d_eps)
-    opt = options or DriverOptions()
-    drv = PointDriver(material, state, opt, strain)
+    a, n, opt, drv = _axial_setup(material, state, eps_a_max, d_eps, axis, options, strain)
     inc = [0.0] * 6
     inc[a] = -d_eps
     cols, _ = _shear_control(opt)
@@ -955,39 +975,12 @@ def isotropic_then_drained(material: Material, p0: float, eps_a_max: float, d_ep
 def plot_results(results: Sequence[PointResults], path, labels: Sequence[str] | None = None,
                  title: str | None = None) -> Path:
     """Save q, eps_v, q/p, e against eps_a, q-p and e-log p of several runs (PNG)."""
-    import matplotlib
+    from h3d_fenicsx.plotting import plot_triaxial
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     labels = labels or [f"{r.test} {r.axis}" for r in results]
-    fig, ax = plt.subplots(2, 3, figsize=(13, 7.5))
-    for r, lab in zip(results, labels, strict=True):
-        ea = 100.0 * r.eps_a
-        ax[0, 0].plot(ea, r.q / 1e3, label=lab)
-        ax[0, 1].plot(ea, 100.0 * r.eps_v, label=lab)
-        ax[0, 2].plot(ea, r.q_over_p, label=lab)
-        ax[1, 0].plot(r.p / 1e3, r.q / 1e3, label=lab)
-        if r.e is not None:
-            ax[1, 1].plot(ea, r.e, label=lab)
-            ax[1, 2].semilogx(r.p / 1e3, r.e, label=lab)
-    ax[0, 0].set(xlabel="axial strain (%)", ylabel="q (kPa)")
-    ax[0, 1].set(xlabel="axial strain (%)", ylabel="volumetric strain (%) [contraction +]")
-    ax[0, 2].set(xlabel="axial strain (%)", ylabel="q/p")
-    ax[1, 0].set(xlabel="p (kPa)", ylabel="q (kPa)")
-    ax[1, 1].set(xlabel="axial strain (%)", ylabel="void ratio e")
-    ax[1, 2].set(xlabel="p (kPa)", ylabel="void ratio e")
-    for a in ax.flat:
-        a.grid(True, alpha=0.3)
-    ax[0, 0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    curves = [{"eps_a": r.eps_a, "q": r.q, "p": r.p, "eps_v": r.eps_v, "e": r.e}
+              for r in results]
+    return plot_triaxial(path, curves, labels, title)
 
 
 # --------------------------------------------------------------------------------------
@@ -995,6 +988,20 @@ def plot_results(results: Sequence[PointResults], path, labels: Sequence[str] | 
 # --------------------------------------------------------------------------------------
 
 TESTS = ("isotropic", "drained", "undrained", "oedometric", "mixed")
+
+#: The help text on the ``axisym:`` orientation sets (``--help`` epilog).
+_AXISYM_HELP = (
+    "Orientation sets 'axisym:NPHIxNPSI' (one theta value, the stress averaged over "
+    "theta) are valid only for loading axisymmetric about x1; with them the command line "
+    "switches the drivers' axisymmetric path on (DriverOptions(axisymmetric=True): one "
+    "lateral unknown, shear strains held at zero; the shear stresses then vanish by "
+    "symmetry, so --shear stress and --shear strain give the same answer). Refused with "
+    "such a set: --axis other than x1, and a 'mixed' path that is not axisymmetric about "
+    "x1 (a shear component other than e:0, yy and zz not the same strain increment) or "
+    "that controls the lateral stresses (yy=zz=s:..., which the axisymmetric path of "
+    "'mixed' does not provide: use 'drained' or a full set such as turned:16x16x16+sym). "
+    "Every value is checked before the run: a bad one (also a NaN) exits with status 2 "
+    "and a message naming it; a run that does not converge exits with status 1.")
 
 
 def make_h3d_material(params=None, event_mode: bool = True, **kwargs) -> H3DMaterial:
@@ -1011,13 +1018,14 @@ def make_h3d_material(params=None, event_mode: bool = True, **kwargs) -> H3DMate
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``python -m h3d_fenicsx.drivers``."""
+    """The argument parser of ``python -m h3d_fenicsx.point.drivers``."""
     p = argparse.ArgumentParser(
         prog="h3d-point",
         description="Material-point tests (compression positive, stresses in Pa). Every "
                     "test starts with an isotropic compression to --p0 ('mixed': unless "
                     "--no-preload); writes PREFIX.csv (one row per step, full precision) "
-                    "and PREFIX.png.")
+                    "and PREFIX.png.",
+        epilog=_AXISYM_HELP)
     p.add_argument("test", choices=TESTS, help="the test to run")
     p.add_argument("--material", choices=("h3d", "elastic"), default="h3d",
                    help="constitutive law (default: h3d with the calibrated defaults)")
@@ -1026,7 +1034,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--p0", type=float, default=200e3,
                    help="confining / isotropic pressure in Pa (default 200e3)")
     p.add_argument("--n-iso", type=int, default=20, help="stress increments to reach p0")
-    p.add_argument("--axis", default="x1", help="loading axis: x1, x2 or x3")
+    p.add_argument("--axis", default="x1",
+                   help="loading axis: x1, x2 or x3 (axisym: orientation sets: x1 only)")
     p.add_argument("--eps-max", type=float, default=0.25, help="final axial strain")
     p.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
     p.add_argument("--set", action="append", default=[], metavar="COMP=e:VAL|s:VAL",
@@ -1039,17 +1048,83 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=1e-8, help="relative stress tolerance")
     p.add_argument("--max-iter", type=int, default=25, help="Newton iterations per attempt")
     p.add_argument("--shear", choices=("stress", "strain"), default="stress",
-                   help="hold shear stresses (default) or shear strains at zero")
+                   help="hold shear stresses (default) or shear strains at zero (the same "
+                        "with an axisym: orientation set, see below)")
     p.add_argument("--progress", type=int, default=None, metavar="N",
                    help="print a progress line every N steps")
     p.add_argument("--out", default=None,
-                   help="output prefix: writes PREFIX.csv and PREFIX.png (default h3d-<test>)")
+                   help="output prefix: writes PREFIX.csv and PREFIX.png (default h3d-<test>); "
+                        "its folder is created and must be writable")
     p.add_argument("--no-png", action="store_true", help="do not write the PNG")
     h3d_parameters.add_arguments(p)
     return p
 
 
-def _parse_sets(items: list[str]) -> PathSegment:
+def parameters_from_cli(args: argparse.Namespace) -> h3d_parameters.H3DParameters:
+    """The 3D-H parameters of parsed command-line options, every failure a ``ValueError``.
+
+    As :func:`h3d_fenicsx.law.parameters.from_args`, but a parameter file that is
+    missing, a folder, unreadable, not UTF-8 text, not TOML or holds a bad value gives
+    a one-line ``ValueError`` naming the file (and the bad value), never an ``OSError``
+    or a decoding error. Shared by the command lines of the package.
+
+    Args:
+        args: Options added by :func:`h3d_fenicsx.law.parameters.add_arguments`.
+
+    Raises:
+        ValueError: A bad parameter file or value.
+    """
+    path = getattr(args, "params", None)
+    if path and Path(path).is_dir():
+        raise ValueError(f"parameter file {str(path)!r} is a folder, not a TOML file")
+    try:
+        return h3d_parameters.from_args(args)
+    except (OSError, ValueError, TypeError) as exc:
+        error = exc
+    if path:  # is the file the culprit, or one of the options overriding it?
+        try:
+            h3d_parameters.H3DParameters.from_toml(path)
+        except (OSError, ValueError, TypeError) as exc:
+            raise ValueError(_parameter_file_message(str(path), exc)) from None
+    raise ValueError(str(error)) from None
+
+
+def _parameter_file_message(path: str, exc: Exception) -> str:
+    if isinstance(exc, UnicodeDecodeError):
+        return (f"parameter file {path!r} is not valid TOML: it is not UTF-8 text "
+                f"({exc.reason} at byte {exc.start})")
+    if isinstance(exc, OSError) and not isinstance(exc, FileNotFoundError):
+        return f"parameter file {path!r} cannot be read: {exc.strerror or exc}"
+    text = str(exc)
+    return text if repr(path) in text else f"parameter file {path!r}: {text}"
+
+
+def check_writable_folder(folder: Path, what: str) -> None:
+    """Create ``folder`` (and its parents) if needed and check a file can be written there.
+
+    Args:
+        folder: The folder.
+        what: The option and value the folder comes from, for the message, e.g.
+            ``"out = 'results/x'"``.
+
+    Raises:
+        ValueError: The folder cannot be created or written (the message names it).
+    """
+    import os
+    import tempfile
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".h3d-write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"{what} is not allowed: the folder {str(folder)!r} cannot be "
+                         f"created or written ({exc.strerror or exc})") from None
+
+
+def _parse_sets(items: list[str]) -> tuple[list[str], list[float]]:
+    """The ``--set`` options as per-component controls and values (finite, checked)."""
     control, values = ["e"] * 6, [0.0] * 6
     for item in items:
         try:
@@ -1063,29 +1138,112 @@ def _parse_sets(items: list[str]) -> PathSegment:
             raise DriverError(
                 f"--set {item!r} is not understood: use COMP=e:VALUE or COMP=s:VALUE with "
                 f"COMP one of {', '.join(COMPONENTS)}") from None
+        if not math.isfinite(values[i]):
+            raise DriverError(f"--set {item!r} is not allowed: the value must be finite")
     return control, values
 
 
-def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> PointResults:
-    """Run the test described by parsed ``args``; write CSV/PNG; return the results."""
-    if args.material == "elastic":
-        from h3d_fenicsx.elastic import LinearElastic
+@dataclass
+class _CliPlan:
+    """A checked command line: everything the run needs, built before any work."""
 
-        material = LinearElastic(args.young, args.poisson)
-    else:
-        material = make_h3d_material(h3d_parameters.from_args(args))
-    opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
-                        progress_every=args.progress)  # sub-steps: --substeps (parameters)
+    material: Material
+    options: DriverOptions
+    csv_path: Path
+    png_path: Path | None
+    segment: PathSegment | None = None
+
+
+def _check_axisymmetric(args: argparse.Namespace, name: str, control, values) -> None:
+    """Refuse what an ``axisym:`` orientation set ``name`` cannot do (see ``_AXISYM_HELP``)."""
+    why = (f"is not allowed with orientations = {name!r}: an axisym: set is valid only for "
+           "loading axisymmetric about x1")
+    if args.axis != "x1":
+        raise DriverError(f"axis = {args.axis!r} {why}; use --axis x1 or a full set "
+                          "(e.g. turned:16x16x16+sym)")
+    if args.test != "mixed":
+        return
+    for i in (3, 4, 5):
+        if control[i] != "e" or values[i] != 0.0:
+            raise DriverError(
+                f"--set {COMPONENTS[i]}={control[i]}:{values[i]!r} {why}: the shear components "
+                "must stay e:0")
+    lateral = f"--set yy={control[1]}:{values[1]!r} with zz={control[2]}:{values[2]!r}"
+    if control[1] != control[2] or values[1] != values[2]:
+        raise DriverError(f"{lateral} {why}: yy and zz must be the same")
+    if control[1] == "s":
+        raise DriverError(
+            f"{lateral} is not allowed with orientations = {name!r}: the axisymmetric path "
+            "of 'mixed' prescribes the lateral strains; for a lateral stress use the "
+            "'drained' test or a full set (e.g. turned:16x16x16+sym)")
+
+
+def _check_cli(args: argparse.Namespace) -> _CliPlan:
+    """Check every option and build the material; raise naming the first bad value.
+
+    Cheap: no step of the law is run and no output written (the output folder is
+    created and a probe file written and removed in it).
+    """
+    from h3d_fenicsx.law.elastic import LinearElastic
+
+    _check_positive("p0", args.p0, " Pa")
+    _check_count("n_iso", args.n_iso)
+    eps_max = _check_positive("eps_max", args.eps_max)
+    d_eps = _check_positive("d_eps", args.d_eps)
+    if args.test in ("drained", "undrained", "oedometric"):
+        _n_increments(eps_max, d_eps)  # a whole number of increments
+    _check_count("steps", args.steps)
+    _check_count("max_iter", args.max_iter)
+    if args.progress is not None:
+        _check_count("progress", args.progress)
     _check_axis(args.axis)
+    control, values = _parse_sets(args.set)
+    # Both laws' options are checked whichever is used: a bad value is never ignored.
+    elastic = LinearElastic(args.young, args.poisson)
+    params = parameters_from_cli(args)
+    if args.material == "elastic":
+        material, axisymmetric = elastic, False
+    else:
+        material = make_h3d_material(params)
+        axisymmetric = material.orientations.axisymmetric
+        if axisymmetric:
+            _check_axisymmetric(args, params.orientations, control, values)
+    opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
+                        progress_every=args.progress,  # sub-steps: --substeps (parameters)
+                        axisymmetric=axisymmetric)
+    segment = (PathSegment("".join(control), values, args.steps) if args.test == "mixed"
+               else None)
+    out = args.out if args.out else f"h3d-{args.test}"
+    prefix = Path(out)
+    if prefix.name in ("", ".", ".."):
+        raise DriverError(f"out = {out!r} is not allowed: it must end in a file name prefix")
+    csv_path = prefix.with_name(prefix.name + ".csv")
+    png_path = None if args.no_png else prefix.with_name(prefix.name + ".png")
+    check_writable_folder(prefix.parent, f"out = {out!r}")
+    for path in (csv_path, png_path):
+        if path is not None and path.is_dir():
+            raise DriverError(f"out = {out!r} is not allowed: {str(path)!r} is a folder")
+    return _CliPlan(material, opt, csv_path, png_path, segment)
+
+
+def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> PointResults:
+    """Run the test described by parsed ``args``; write CSV/PNG; return the results.
+
+    Every option is checked first (:func:`_check_cli`), before any step of the law.
+
+    Raises:
+        DriverError, ValueError: A bad option (the message names it).
+        ConvergenceError: The run did not converge.
+    """
+    plan = _check_cli(args)
+    material, opt = plan.material, plan.options
     if args.test == "mixed":
-        control, values = _parse_sets(args.set)
-        seg = PathSegment("".join(control), values, _check_count("--steps", args.steps))
         state, strain = None, None
         if not args.no_preload:
             iso = isotropic_compression(material, args.p0, args.n_iso, options=opt,
                                         axis=args.axis)
             state, strain = iso.state, iso.end_strain
-        res = mixed_path(material, state, [seg], args.axis, opt, strain)
+        res = mixed_path(material, state, [plan.segment], args.axis, opt, strain)
     else:
         iso = isotropic_compression(material, args.p0, args.n_iso, options=opt, axis=args.axis)
         strain = iso.end_strain
@@ -1102,22 +1260,28 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
                                          args.axis, opt, strain)
         if res is not iso:
             res.preload = iso
-    prefix = Path(args.out if args.out else f"h3d-{args.test}")
-    csv_path = res.to_csv(prefix.with_name(prefix.name + ".csv"))
+    csv_path = res.to_csv(plan.csv_path)
     log(f"wrote {csv_path}")
-    if not args.no_png:
-        png = res.plot(prefix.with_name(prefix.name + ".png"),
-                       title=f"{args.test} ({args.material}, axis {args.axis})")
+    if plan.png_path is not None:
+        png = res.plot(plan.png_path, title=f"{args.test} ({args.material}, axis {args.axis})")
         log(f"wrote {png}")
     return res
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``h3d-point`` / ``python -m h3d_fenicsx.drivers``."""
+    """Entry point of ``h3d-point`` / ``python -m h3d_fenicsx.point.drivers``.
+
+    Returns:
+        0 on success, 2 for a bad option (argparse's own errors included; the last
+        line of stderr names the value), 1 for a run that did not converge.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         run_cli(args)
+    except ConvergenceError as exc:
+        print(f"h3d-point: error: {exc}", file=sys.stderr)
+        return 1
     except (DriverError, ValueError) as exc:
         print(f"h3d-point: error: {exc}", file=sys.stderr)
         return 2

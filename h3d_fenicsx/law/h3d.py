@@ -1,6 +1,6 @@
 """The 3D-H law (Xiong, Nicot & Yin 2017) through the batched material interface.
 
-:class:`H3DMaterial` wraps the Numba kernel (:mod:`h3d_fenicsx.kernel`, where the
+:class:`H3DMaterial` wraps the Numba kernel (:mod:`h3d_fenicsx.law.kernel`, where the
 algorithm, the state layout, the sign convention and the tangent are documented).
 Importing this module needs only numpy and numba.
 
@@ -27,10 +27,10 @@ import math
 
 import numpy as np
 
-from h3d_fenicsx import kernel as _k
-from h3d_fenicsx.material import Material, check_update_arrays
-from h3d_fenicsx.orientations import OrientationSet, axisymmetric_projection, orientation_set
-from h3d_fenicsx.parameters import H3DParameters
+from h3d_fenicsx.law import kernel as _k
+from h3d_fenicsx.law.material import Material, check_update_arrays
+from h3d_fenicsx.law.orientations import OrientationSet, axisymmetric_projection, orientation_set
+from h3d_fenicsx.law.parameters import H3DParameters
 
 
 class H3DMaterial(Material):

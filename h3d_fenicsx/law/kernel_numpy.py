@@ -1,6 +1,6 @@
 """Plain vectorised NumPy version of the 3D-H update (stress only, normal projection).
 
-The same algorithm and state layout as :mod:`h3d_fenicsx.kernel`, written
+The same algorithm and state layout as :mod:`h3d_fenicsx.law.kernel`, written
 independently with whole-array operations over the orientations of one point. It is
 the comparison of ``demos/benchmark_kernel.py`` and an independent check of the Numba
 kernel in the tests; it is not meant for production use.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from h3d_fenicsx import kernel as _k
+from h3d_fenicsx.law import kernel as _k
 
 
 def _end_geometry(x, l2n):
@@ -79,7 +79,7 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, v0, nsub=1, even
                  hexagon_wise=False, event_tol=1e-12):
     """One step of one point: returns ``(stress[6], state1[m])`` (tension-positive stress).
 
-    Arguments as :func:`h3d_fenicsx.kernel.update_kernel` (normal projection only).
+    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel` (normal projection only).
     """
     ec = -np.asarray(deps, dtype=np.float64)  # compression positive at the meso level
     state1 = state0.copy()

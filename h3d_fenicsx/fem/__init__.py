@@ -1,0 +1,1 @@
+"""The finite element side (DOLFINx): external operator, SNES solve, specimens, meshes, output."""

@@ -1,0 +1,69 @@
+"""The one plot of a triaxial-type response, for the drivers and the FE runs (matplotlib).
+
+Panels: q, volumetric strain, q/p and the void ratio against the axial strain; the
+stress path q-p; e against log p. Signs as in the laboratory (compression positive);
+strains in %, stresses in kPa.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_triaxial(path, curves: Sequence[Mapping[str, np.ndarray]],
+                  labels: Sequence[str] | None = None, title: str | None = None) -> Path:
+    """Save the six panels of one or more curves as a PNG.
+
+    Args:
+        path: The PNG to write (folders are created).
+        curves: One mapping per curve with ``eps_a``, ``q`` (Pa), ``p`` (Pa), ``eps_v``
+            (fractions, contraction positive) and optionally ``e`` (void ratio; its
+            panels stay empty without it).
+        labels: Legend entries, one per curve (default: none).
+        title: Figure title.
+
+    Returns:
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(2, 3, figsize=(13, 7.5))
+    labels = list(labels) if labels is not None else [None] * len(curves)
+    for c, lab in zip(curves, labels, strict=True):
+        ea = 100.0 * np.asarray(c["eps_a"])
+        q, p = np.asarray(c["q"]), np.asarray(c["p"])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            qp = np.where(p != 0.0, q / np.where(p != 0.0, p, 1.0), np.nan)
+        ax[0, 0].plot(ea, q / 1e3, label=lab)
+        ax[0, 1].plot(ea, 100.0 * np.asarray(c["eps_v"]), label=lab)
+        ax[0, 2].plot(ea, qp, label=lab)
+        ax[1, 0].plot(p / 1e3, q / 1e3, label=lab)
+        e = c.get("e")
+        if e is not None and np.any(np.isfinite(e)):
+            ax[1, 1].plot(ea, e, label=lab)
+            ax[1, 2].semilogx(p / 1e3, e, label=lab)
+    ax[0, 0].set(xlabel="axial strain (%)", ylabel="q (kPa)")
+    ax[0, 1].set(xlabel="axial strain (%)", ylabel="volumetric strain (%) [contraction +]")
+    ax[0, 1].invert_yaxis()  # contraction down, dilation up, as usual in soil mechanics
+    ax[0, 2].set(xlabel="axial strain (%)", ylabel="q/p")
+    ax[1, 0].set(xlabel="p (kPa)", ylabel="q (kPa)")
+    ax[1, 1].set(xlabel="axial strain (%)", ylabel="void ratio e")
+    ax[1, 2].set(xlabel="p (kPa)", ylabel="void ratio e")
+    for a in ax.flat:
+        a.grid(True, alpha=0.3)
+    if any(lab is not None for lab in labels):
+        ax[0, 0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,1 @@
+"""Material-point runs: laboratory tests on one point through the batched interface."""
