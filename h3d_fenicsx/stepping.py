@@ -201,6 +201,8 @@ class StepController:
         self.n_failures = 0
         #: The committed steps of the last :meth:`run`.
         self.history: list[StepInfo] = []
+        #: The increment the next step of :meth:`run` starts with.
+        self.next_dt = dt
 
     # -- one attempt ------------------------------------------------------------------
     def try_step(self, t: float, dt: float, info: StepInfo | None = None) -> tuple[bool, StepInfo]:
@@ -276,9 +278,18 @@ class StepController:
         return True
 
     # -- a run ------------------------------------------------------------------------
-    def run(self, t0: float, t1: float,
-            on_step: Callable[[StepInfo], None] | None = None) -> list[StepInfo]:
+    def run(self, t0: float, t1: float, on_step: Callable[[StepInfo], None] | None = None,
+            first_index: int = 1) -> list[StepInfo]:
         """Advance the load parameter from ``t0`` to ``t1``, starting with ``self.dt``.
+
+        After each committed step :attr:`next_dt` is the increment the next step starts
+        with (what a checkpoint must keep to continue the run the same way).
+
+        Args:
+            t0, t1: Start and end of the load parameter.
+            on_step: Called with the :class:`StepInfo` of every committed step; an
+                exception raised there stops the run after that step.
+            first_index: Number of the first step (a continued run goes on counting).
 
         Returns:
             The :class:`StepInfo` of the committed steps (also in :attr:`history`).
@@ -293,7 +304,7 @@ class StepController:
         span = t1 - t0
         while t < t1 - 1e-12 * abs(span):
             dt = min(dt, self.dt_max, t1 - t)
-            info = StepInfo(index=len(steps) + 1)
+            info = StepInfo(index=first_index + len(steps))
             wall0 = time.perf_counter()
             while True:
                 ok, info = self.try_step(t, dt, info)
@@ -312,10 +323,11 @@ class StepController:
             t += dt
             info.t, info.dt, info.wall = t, dt, time.perf_counter() - wall0
             steps.append(info)
-            if on_step is not None:
-                on_step(info)
             easy = self.easy_iterations is None or (
                 info.iterations <= self.easy_iterations and info.attempts == 1)
             if easy:
                 dt *= self.grow
+            self.next_dt = dt
+            if on_step is not None:
+                on_step(info)
         return steps

@@ -32,15 +32,19 @@ def cell_averages(values: np.ndarray, points_per_cell: int, weights: np.ndarray)
 class HistoryWriter:
     """CSV history of a run, written by rank 0 and flushed after every row."""
 
-    def __init__(self, path: Path, columns: list[str], comm):
+    def __init__(self, path: Path, columns: list[str], comm, rows: list[dict] | None = None):
+        """Start the file with its header and ``rows`` (those of a run being continued)."""
         self.path = Path(path)
         self.columns = columns
         self.comm = comm
-        self.rows: list[dict] = []
+        self.rows: list[dict] = list(rows or [])
         if comm.rank == 0:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with self.path.open("w", newline="") as f:
-                csv.writer(f).writerow(columns)
+                w = csv.writer(f)
+                w.writerow(columns)
+                for row in self.rows:
+                    w.writerow([_fmt(row.get(c, "")) for c in columns])
 
     def append(self, row: dict) -> None:
         self.rows.append(row)
@@ -72,15 +76,19 @@ class FieldWriter:
         path: The ``.xdmf`` file (the data go into the ``.h5`` beside it).
         operator: The material operator whose committed state is written.
         u: Displacement.
+        append: Add to the file of a run being continued (if it exists) instead of
+            starting a new one.
     """
 
-    def __init__(self, path: Path, operator, u: fem.Function):
+    def __init__(self, path: Path, operator, u: fem.Function, append: bool = False):
         mesh = operator.mesh
         self.operator = operator
         self.u = u
         self.path = Path(path)
-        self.xdmf = XDMFFile(mesh.comm, str(self.path), "w")
-        self.xdmf.write_mesh(mesh)
+        append = append and mesh.comm.bcast(self.path.is_file(), root=0)
+        self.xdmf = XDMFFile(mesh.comm, str(self.path), "a" if append else "w")
+        if not append:  # a continued run adds its time steps to the fields written so far
+            self.xdmf.write_mesh(mesh)
         p1 = fem.functionspace(mesh, ("Lagrange", 1, (3,)))
         self.u_out = fem.Function(p1, name="displacement")
         self.dg0_tensor = fem.functionspace(mesh, ("DG", 0, (3, 3)))

@@ -250,7 +250,8 @@ class SpecimenStep:
         self.set_load = set_load
         self.predictor = predictor
         self._t_end = 0.0
-        self._previous = None  # (du of the last committed load increment, its dt)
+        #: The Newton predictor: (du of the last committed load increment, its dt) or None.
+        self.previous = None
         self._candidate = None
 
     def snapshot(self):
@@ -286,8 +287,8 @@ class SpecimenStep:
         self.set_load(t, t + dt)
         self._t_end = t + dt
         guess = None
-        if self.predictor and self._previous is not None:
-            guess = self._previous[0] * (dt / self._previous[1])
+        if self.predictor and self.previous is not None:
+            guess = self.previous[0] * (dt / self.previous[1])
         attempt, du = self._solve_and_commit(guess)
         self._candidate = None if du is None else (du, dt)
         return attempt
@@ -315,7 +316,7 @@ class SpecimenStep:
 
     def step_done(self, t: float, dt: float) -> None:
         if self._candidate is not None:
-            self._previous = self._candidate
+            self.previous = self._candidate
 
 
 class LoadStepper(StepController):

@@ -29,8 +29,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -264,6 +267,69 @@ class TriaxialSpecimen:
         return vec.array[: self.operator.n_owned_points].copy()
 
 
+class RunInterrupted(RuntimeError):
+    """The run stopped at a committed step on request (SIGINT, SIGTERM or the test hook).
+
+    A checkpoint of that step and the outputs up to it are written.
+
+    Attributes:
+        checkpoint: The checkpoint folder.
+        step: The last committed step.
+    """
+
+    def __init__(self, message: str, checkpoint: Path, step: int):
+        super().__init__(message)
+        self.checkpoint, self.step = checkpoint, step
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM ask the run to stop at the next committed step.
+
+    A second signal of the same kind stops at once (the default behaviour).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.requested is not None:  # asked twice: stop now
+            signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
+            signal.raise_signal(signum)
+            return
+        self.requested = signal.Signals(signum).name
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+#: Settings that a continued run must share with the checkpoint (the others, such as
+#: the final strain, the output cadence and the checkpoint cadence, may change).
+_RESTART_SETTINGS = ("confining_pressure", "axial_step", "min_axial_step", "max_axial_step",
+                     "isotropic_steps", "degree", "quadrature_degree", "platens", "step_growth",
+                     "rtol", "atol")
+
+
+def _restart_key(settings: TriaxialSettings, material: Material, comm) -> dict:
+    return {
+        "settings": {k: getattr(settings, k) for k in _RESTART_SETTINGS},
+        "material": json.loads(json.dumps(material.describe(), default=str)),
+        "state_layout": material.state_layout,
+        "n_ranks": comm.size,
+        "mesh_sha256": None,  # filled once the mesh file is known to exist
+    }
+
+
 def run_triaxial(
     comm,
     settings: TriaxialSettings,
@@ -272,6 +338,10 @@ def run_triaxial(
     log=None,
     write_fields: bool = True,
     metadata: dict | None = None,
+    restart: Path | None = None,
+    checkpoint_every: int | None = None,
+    checkpoint_wall_s: float = 600.0,
+    interrupt_at_step: int | None = None,
 ):
     """Run the drained triaxial test and write its results.
 
@@ -286,13 +356,23 @@ def run_triaxial(
         log: Progress printer (rank 0), default: silent.
         write_fields: Write XDMF fields.
         metadata: Extra sections for ``run.json``.
+        restart: A results folder whose newest checkpoint the run continues from
+            (:mod:`h3d_fenicsx.fem.checkpoint`); ``initial_state`` is then not used.
+        checkpoint_every: Write a checkpoint every N committed steps; None: every
+            ``checkpoint_wall_s`` seconds of wall time. One is always written at the end
+            (also after a failure or an interruption).
+        checkpoint_wall_s: See ``checkpoint_every``.
+        interrupt_at_step: Test hook: behave as if SIGTERM arrived during this step.
 
     Returns:
         ``(history, specimen, stepper)``; ``history`` maps column names to arrays.
 
     Raises:
         StepFailure: The run collapsed; the outputs so far are written.
+        RunInterrupted: SIGINT/SIGTERM (or the hook): stopped at a committed step.
+        CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
+    from h3d_fenicsx.fem import checkpoint as ckpt
     from h3d_fenicsx.fem.output import (
         FieldWriter,
         HistoryWriter,
@@ -304,6 +384,13 @@ def run_triaxial(
     log = log or (lambda *a, **k: None)
     settings.validate()
     out = Path(settings.output)
+    key = _restart_key(settings, material, comm)
+    key["mesh_sha256"] = file_sha256(settings.mesh)
+    meta = None
+    if restart is not None:  # checked before the mesh is read
+        folder = ckpt.find_checkpoint(restart)
+        meta = comm.bcast(ckpt.load_meta(folder) if comm.rank == 0 else None, root=0)
+        ckpt.check_compatible(meta, key)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
@@ -314,14 +401,146 @@ def run_triaxial(
     n_cells = spec.mesh.topology.index_map(3).size_global
     log(f"mesh {settings.mesh}: {n_cells} cells, {spec.V.dofmap.index_map.size_global * 3} dofs, "
         f"{comm.allreduce(op.n_owned_points)} quadrature points, {comm.size} rank(s)")
+    partition = ckpt.partition_fingerprint(spec.mesh)
     mesh_copy = out / Path(settings.mesh).name
     if comm.rank == 0 and mesh_copy.resolve() != Path(settings.mesh).resolve():
         shutil.copyfile(settings.mesh, mesh_copy)  # the mesh used, beside the results
+    extra = dict(metadata or {})
+    if meta is not None:
+        extra["restarted_from"] = {"folder": str(restart), "step": meta["step"]}
     write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
-                   material=material.describe(), mesh_sha256=file_sha256(settings.mesh),
-                   cells=n_cells, **(metadata or {}))
+                   material=material.describe(), mesh_sha256=key["mesh_sha256"],
+                   cells=n_cells, **extra)
 
-    # Stage 1: isotropic compression.
+    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
+    spec.pressure.value = p0
+    predictor = fem.Function(spec.V, name="predictor")
+
+    def set_axial(t_a, t_b):
+        spec.top_increment.value = -(t_b - t_a) * spec.height
+        spec.pressure.value = p0
+
+    stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=settings.axial_step,
+                          dt_min=settings.min_axial_step,
+                          dt_max=settings.max_axial_step or settings.axial_step,
+                          grow=settings.step_growth, log=log)
+    if meta is None:
+        ref = _isotropic_stage(spec, settings, initial_state, log)
+        t0, first, rows, wall0 = 0.0, 1, [], 0.0
+    else:
+        ckpt.check_compatible(meta, {"partition": partition})
+        has_pred = bool(meta.get("predictor_dt"))
+        ckpt.read_checkpoint(folder, comm, spec.mesh, spec.u, op,
+                             predictor if has_pred else None)
+        if has_pred:
+            stepper.problem.previous = (predictor.x.array.copy(), meta["predictor_dt"])
+        ref, t0, first = meta["ref"], meta["t"], meta["step"] + 1
+        rows, wall0 = meta["history"], meta["history"][-1]["wall_s"]
+        stepper.dt, stepper.n_failures = meta["next_dt"], meta["n_failures"]
+        log(f"continuing from the checkpoint of step {meta['step']} in {folder} "
+            f"(axial strain {100 * rows[-1]['eps_a']:.4g} %)")
+    history = HistoryWriter(out / "history.csv", columns, comm, rows=rows)
+    fields = (FieldWriter(out / "fields.xdmf", op, spec.u, append=meta is not None)
+              if write_fields else None)
+    if fields is not None and meta is None:
+        fields.write(0.0)
+
+    def record(step) -> dict:
+        r = spec.response()
+        eps_a = -(r["top_uz"] - ref["top_uz"]) / spec.height
+        sigma_a = -r["reaction_z"] / spec.area
+        q = sigma_a - p0
+        sigma_r_avg = -(r["s_xx"] + r["s_yy"]) / 2
+        sigma_a_avg = -r["s_zz"]
+        row = {
+            "step": step.index if step else 0, "eps_a": eps_a, "q": q,
+            "p": (sigma_a + 2 * p0) / 3, "eps_v": -(r["trace_eps"] - ref["trace_eps"]),
+            "q_avg": sigma_a_avg - sigma_r_avg, "p_avg": (sigma_a_avg + 2 * sigma_r_avg) / 3,
+            "sigma_r_avg": sigma_r_avg,
+            "newton_iterations": step.iterations if step else 0,
+            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
+            "event_rounds": step.event_rounds if step else 0, "events": step.events if step else 0,
+            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
+            "wall_s": wall0 + time.perf_counter() - t_start,
+        }
+        for k, v in spec.quantity_averages().items():
+            row[f"avg_{k}"] = v
+        return row
+
+    if meta is None:
+        history.append(record(None))
+    final = settings.final_axial_strain
+    last = {"t": t0, "step": first - 1, "saved_step": first - 1,
+            "saved_wall": time.perf_counter()}
+
+    def save_checkpoint() -> Path:
+        t_ck = time.perf_counter()
+        prev = stepper.problem.previous
+        if prev is not None:
+            predictor.x.array[:] = prev[0]
+        data = dict(key, partition=partition, t=last["t"], step=last["step"],
+                    next_dt=stepper.next_dt,
+                    n_failures=stepper.n_failures, predictor_dt=prev[1] if prev else None,
+                    ref=ref, history=history.rows)
+        path, size = ckpt.write_checkpoint(out, comm, spec.mesh, spec.u, op, data,
+                                           predictor if prev is not None else None)
+        last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
+        log(f"checkpoint of step {last['step']} written to {path} ({size / 2**20:.1f} MiB, "
+            f"{time.perf_counter() - t_ck:.1f} s)")
+        return path
+
+    def on_step(step):
+        row = record(step)
+        history.append(row)
+        last["t"], last["step"] = step.t, step.index
+        elapsed = time.perf_counter() - t_start
+        done = row["eps_a"] - rows[-1]["eps_a"] if rows else row["eps_a"]
+        eta = elapsed / max(done, 1e-12) * (final - row["eps_a"])
+        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa"
+            f"  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}"
+            f"  d_eps_a {step.dt:.2e}  events {step.events:4d}  wall {elapsed:7.1f} s"
+            f"  eta {eta:6.0f} s")
+        if fields is not None and settings.write_every and step.index % settings.write_every == 0:
+            fields.write(row["eps_a"])
+        # The ranks agree on stopping and on checkpoints (rank 0's clock decides the time).
+        wants_stop = stop.requested is not None or step.index == interrupt_at_step
+        due = (step.index % checkpoint_every == 0 if checkpoint_every
+               else time.perf_counter() - last["saved_wall"] >= checkpoint_wall_s)
+        flags = comm.allreduce(int(wants_stop) | 2 * int(due and comm.rank == 0), op=MPI.BOR)
+        if flags:
+            path = save_checkpoint()
+            if flags & 1:
+                why = stop.requested or "the test hook"
+                raise RunInterrupted(f"stopped after step {step.index} on {why}", path,
+                                     step.index)
+
+    failure = None
+    with _StopRequest() as stop:
+        try:
+            stepper.run(t0, final, on_step=on_step, first_index=first)
+        except (StepFailure, RunInterrupted) as exc:
+            failure = exc
+        finally:
+            if fields is not None:
+                fields.write_final(history.rows[-1]["eps_a"])
+                fields.close()
+            cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
+                    if c in history.columns}
+            if comm.rank == 0 and len(cols["eps_a"]) > 1:
+                plot_history(out / "history.png", cols,
+                             title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
+        if not isinstance(failure, RunInterrupted) and last["saved_step"] != last["step"]:
+            save_checkpoint()  # the end of the run (or its last committed step)
+    if failure is not None:
+        raise failure
+    return {c: history.column(c) for c in columns}, spec, stepper
+
+
+def _isotropic_stage(spec: TriaxialSpecimen, settings: TriaxialSettings,
+                     initial_state: np.ndarray | None, log) -> dict:
+    """Stage 1: the confining pressure, applied or checked; returns the reference response."""
+    op = spec.operator
+    p0 = settings.confining_pressure
     spec.pressure.value = p0
     if initial_state is not None:
         op.set_state(np.broadcast_to(initial_state, op.state0.shape))
@@ -344,73 +563,4 @@ def run_triaxial(
     ref = spec.response()
     log(f"isotropic stage done: mean stress {-(ref['s_xx'] + ref['s_yy'] + ref['s_zz']) / 3:.6g} Pa"
         f" (target {p0:.6g} Pa)")
-
-    # Stage 2: drained axial compression, strain controlled at the top.
-    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
-    history = HistoryWriter(out / "history.csv", columns, comm)
-    fields = FieldWriter(out / "fields.xdmf", op, spec.u) if write_fields else None
-    if fields is not None:
-        fields.write(0.0)
-
-    def set_axial(t_a, t_b):
-        spec.top_increment.value = -(t_b - t_a) * spec.height
-        spec.pressure.value = p0
-
-    def record(step) -> dict:
-        r = spec.response()
-        eps_a = -(r["top_uz"] - ref["top_uz"]) / spec.height
-        sigma_a = -r["reaction_z"] / spec.area
-        q = sigma_a - p0
-        sigma_r_avg = -(r["s_xx"] + r["s_yy"]) / 2
-        sigma_a_avg = -r["s_zz"]
-        row = {
-            "step": step.index if step else 0, "eps_a": eps_a, "q": q,
-            "p": (sigma_a + 2 * p0) / 3, "eps_v": -(r["trace_eps"] - ref["trace_eps"]),
-            "q_avg": sigma_a_avg - sigma_r_avg, "p_avg": (sigma_a_avg + 2 * sigma_r_avg) / 3,
-            "sigma_r_avg": sigma_r_avg,
-            "newton_iterations": step.iterations if step else 0,
-            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
-            "event_rounds": step.event_rounds if step else 0, "events": step.events if step else 0,
-            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
-            "wall_s": time.perf_counter() - t_start,
-        }
-        for k, v in spec.quantity_averages().items():
-            row[f"avg_{k}"] = v
-        return row
-
-    history.append(record(None))
-    final = settings.final_axial_strain
-
-    def on_step(step):
-        row = record(step)
-        history.append(row)
-        elapsed = time.perf_counter() - t_start
-        eta = elapsed / max(row["eps_a"], 1e-12) * (final - row["eps_a"])
-        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa"
-            f"  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}"
-            f"  d_eps_a {step.dt:.2e}  events {step.events:4d}  wall {elapsed:7.1f} s"
-            f"  eta {eta:6.0f} s")
-        if fields is not None and settings.write_every and step.index % settings.write_every == 0:
-            fields.write(row["eps_a"])
-
-    stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=settings.axial_step,
-                          dt_min=settings.min_axial_step,
-                          dt_max=settings.max_axial_step or settings.axial_step,
-                          grow=settings.step_growth, log=log)
-    failure = None
-    try:
-        stepper.run(0.0, final, on_step=on_step)
-    except StepFailure as exc:
-        failure = exc
-    finally:
-        if fields is not None:
-            fields.write_final(history.rows[-1]["eps_a"])
-            fields.close()
-        cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
-                if c in history.columns}
-        if comm.rank == 0 and len(cols["eps_a"]) > 1:
-            plot_history(out / "history.png", cols,
-                         title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
-    if failure is not None:
-        raise failure
-    return {c: history.column(c) for c in columns}, spec, stepper
+    return ref

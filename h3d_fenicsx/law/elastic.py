@@ -55,6 +55,7 @@ class LinearElastic(Material):
     """
 
     state_size = 12
+    state_layout = "elastic-v1: stress (6), strain (6), Mandel"
     quantity_names = ("volumetric_strain",)
 
     def __init__(self, young: float, poisson: float):

@@ -83,6 +83,7 @@ class H3DMaterial(Material):
         self.n_substeps = params.substeps if n_substeps is None else n_substeps
         self.event_tol = float(event_tol)
         self.state_size = _k.NX + _k.NF * oset.size
+        self.state_layout = _k.STATE_LAYOUT
         self._rot = oset.mandel_rotations()
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))

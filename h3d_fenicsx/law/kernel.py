@@ -80,6 +80,8 @@ NF = 12
 L1, L2, L3, D1, SA, CA, T1, D3, SB, CB, T3, ST = range(12)
 #: Status bits.
 BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B, SLIDE_A, SLIDE_B = 1, 2, 4, 8, 16, 32
+#: Version of the state layout above (checkpoints record it and refuse another).
+STATE_LAYOUT = "h3d-v1: NX=7 (eps_v, strain), NF=12 (l1 l2 l3 d1 sA cA T1 d3 sB cB T3 status)"
 
 _SQRT1_2 = 1.0 / math.sqrt(2.0)
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")

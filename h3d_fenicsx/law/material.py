@@ -86,6 +86,9 @@ class Material:
 
     #: Number of doubles of state per point.
     state_size: int = 0
+    #: Names the meaning of the state's doubles; a checkpoint made with another layout
+    #: is refused (change it whenever the layout changes).
+    state_layout: str = "material-v1"
     #: Names accepted by :meth:`quantities`.
     quantity_names: tuple[str, ...] = ()
     #: Sub-steps per step, fixed by the caller for a whole step (laws that
