@@ -15,7 +15,8 @@ ARG DEBIAN_FRONTEND=noninteractive
 RUN apt-get update \
  && apt-get install -y --no-install-recommends \
         python3-dolfinx-real python3-numba python3-gmsh python3-matplotlib \
-        python3-scipy python3-h5py python3-pytest python3-pip python3-venv python3-setuptools \
+        python3-scipy python3-h5py python3-adios4dolfinx python3-pytest python3-pip python3-venv \
+        python3-setuptools \
         python-is-python3 openmpi-bin ca-certificates \
  && rm -rf /var/lib/apt/lists/* \
  && v="$(dpkg-query -W -f='${Version}' python3-dolfinx-real)" \

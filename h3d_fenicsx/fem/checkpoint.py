@@ -286,10 +286,15 @@ def check_compatible(meta: dict, expected: dict) -> None:
     """
     for key, want in expected.items():
         have = meta.get(key)
-        if have != want:
-            raise CheckpointError(
-                f"the checkpoint was made with another {key.replace('_', ' ')}: "
-                f"{_short(have)} in the checkpoint, {_short(want)} in this run")
+        if have == want:
+            continue
+        what = key.replace("_", " ")
+        if isinstance(have, dict) and isinstance(want, dict):  # name the entry that differs
+            sub = next(k for k in sorted(set(have) | set(want), key=str)
+                       if have.get(k) != want.get(k))
+            have, want, what = have.get(sub), want.get(sub), f"{what} ({sub})"
+        raise CheckpointError(f"the checkpoint was made with another {what}: "
+                              f"{_short(have)} in the checkpoint, {_short(want)} in this run")
 
 
 def _short(value) -> str:
