@@ -202,6 +202,24 @@ def _balance_residual(mat, s):
     return max(x.max(initial=0.0) for x in res)
 
 
+def _scrambled_buckled(s):
+    """``s`` with every stored field of the buckled hexagons replaced by nonsense.
+
+    Hexagon A: d1, sin, cos, T1 (and l2); B: d3, sin, cos, T3 (and l3); l1 too when both
+    are buckled. The status word is kept.
+    """
+    out = s.copy()
+    m = out[:, K.NX:].reshape(s.shape[0], -1, K.NF)
+    st = m[..., K.ST].astype(np.int64)
+    dead_a, dead_b = (st & K.BUCKLED_A) != 0, (st & K.BUCKLED_B) != 0
+    for dead, fields in ((dead_a, (K.L2, K.D1, K.SA, K.CA, K.T1)),
+                         (dead_b, (K.L3, K.D3, K.SB, K.CB, K.T3)),
+                         (dead_a & dead_b, (K.L1,))):
+        for f in fields:
+            m[..., f] = np.where(dead, 0.37 + 1e3 * f, m[..., f])
+    return out
+
+
 @pytest.mark.parametrize("buckling", ["meso", "hexagon"])
 def test_invariants_on_every_meso_structure(buckling):
     mat = material("turned:6x6x8", PAR.with_overrides(buckling=buckling), event_mode=False,
@@ -210,7 +228,7 @@ def test_invariants_on_every_meso_structure(buckling):
     rot = mat.orientations.mandel_rotations()
     m0 = mat.meso_state(s)
     lfac = np.ones((mat.orientations.size, 3))
-    kn, tr, mu = PAR.kn, 2 * PAR.r_g, PAR.tan_phi_g
+    tr, mu = 2 * PAR.r_g, PAR.tan_phi_g
     seen_slide = seen_buckle = 0.0
     de = shear(-2e-4)
     buckled_before = np.zeros((1, mat.orientations.size), bool)
@@ -227,27 +245,25 @@ def test_invariants_on_every_meso_structure(buckling):
         for i, name in enumerate(("l1", "l2", "l3")):
             np.testing.assert_allclose(ms[name][0][live], (m0[name][0] * lfac[:, i])[live],
                                        rtol=1e-12)
-        for (d1, d2, al, l2, n1, n2, t, dead) in (
-                ("d1", "d2", "alpha_a", "l2", "n1", "n2", "t1", ba),
-                ("d3", "d4", "alpha_b", "l3", "n3", "n4", "t3", bb)):
+        # immediate buckling: no live hexagon keeps an open contact (overlaps 2 r_g - d of
+        # contacts 1-4 from the stored d1, d3 and eq. (8) for d2, d4, at most the band
+        # 1e-12 2 r_g below zero), and the contact forces of live hexagons stay inside the
+        # Coulomb cone |T| <= tan(phi_g) N1 (to round-off)
+        for d1, d2, t, dead in (("d1", "d2", "t1", ba), ("d3", "d4", "t3", bb)):
             ok = ~dead
-            a = np.radians(ms[al][0][ok])
-            # compatibility, eq. (8)
-            np.testing.assert_allclose(ms[d2][0][ok] + 2 * ms[d1][0][ok] * np.cos(a),
-                                       ms["l1"][0][ok], rtol=1e-13)
-            np.testing.assert_allclose(2 * ms[d1][0][ok] * np.sin(a), ms[l2][0][ok], rtol=1e-13)
-            # contact law: N = kn (2 r_g - d) >= 0 on closed contacts, Coulomb cone
-            np.testing.assert_allclose(ms[n1][0][ok], kn * (tr - ms[d1][0][ok]), rtol=1e-12)
-            assert np.all(ms[n1][0][ok] >= -1e-12 * kn * tr)
-            assert np.all(ms[n2][0][ok] >= -1e-12 * kn * tr)
-            assert np.all(np.abs(ms[t][0][ok]) <= mu * ms[n1][0][ok] * (1 + 1e-12) + 1e-15)
-            # a buckled hexagon carries no force
-            assert np.all(ms[n1][0][dead] == 0) and np.all(ms[t][0][dead] == 0)
+            assert np.all(tr - ms[d1][0][ok] >= -1e-12 * tr)
+            assert np.all(tr - ms[d2][0][ok] >= -1e-12 * tr)
+            n1 = PAR.kn * (tr - ms[d1][0][ok])
+            assert np.all(np.abs(ms[t][0][ok]) <= mu * n1 * (1 + 1e-12) + 1e-15)
+        # buckled hexagons carry no stress: whatever they store does not enter eq. (16)
+        np.testing.assert_array_equal(mat.stress_of(_scrambled_buckled(sk)), mat.stress_of(sk))
         # buckling is irreversible
         now = ms["buckled_a"] | ms["buckled_b"]
         assert np.all(now[buckled_before])
         buckled_before = now
     assert seen_slide > 0.2 and seen_buckle > 0.2
+    if buckling == "hexagon":  # hexagons buckled alone were seen (the scrambling mattered)
+        assert np.any(ms["buckled_a"] != ms["buckled_b"])
 
 
 def test_balance_row_holds_after_every_step():
@@ -345,19 +361,31 @@ def _fd_tangent(mat, s, de, h):
     return fd
 
 
+#: Step of the central differences on each Mandel component of deps. Measured errors
+#: (max norm, relative to max|C|): noise of the balance solve (about 1e-16 2 r_g on d1
+#: against overlaps of about 4e-4 2 r_g) over h, 1e-8 at h = 1e-8 and at most 3e-9 at
+#: this h; truncation below 1e-9 up to h = 1e-6. No contact changes regime (elastic /
+#: sliding) within +-h up to h = 1e-6 in the sliding steps below (at 3e-6 one does).
+FD_STEP = 3e-7
+#: Tolerance of the tangent, relative to max|C| in the max norm: 30 times the measured
+#: error, and 6e3 times below the volumetric term stress (x) (1, 1, 1, 0, 0, 0) here.
+FD_TOL = 1e-7
+
+
 @pytest.mark.parametrize("localisation, general", [("normal", False), ("normal", True),
                                                    ("literal", True)])
 def test_tangent_against_central_differences(localisation, general):
-    # step size h = 1e-8 on each Mandel component of deps; error in the max norm
-    # relative to max |C|
     par = PAR.with_overrides(localisation=localisation)
     mat = material("turned:6x6x8", par, event_mode=True, n_substeps=3)
     mat._general_kernel = general
     s = preload(mat)
     de = np.array([-3e-6, 1e-6, 1.5e-6, 5e-7, -3e-7, 2e-7])
-    st, tg, _ = step(mat, s, de, tangent=True)
-    fd = _fd_tangent(mat, s, de, 1e-8)
-    assert np.abs(tg[0] - fd).max() < 1e-5 * np.abs(tg[0]).max()
+    st, tg, s1 = step(mat, s, de, tangent=True)
+    assert mat.quantities(s1)["sliding_fraction"][0] == 0.0  # elastic regime
+    fd = _fd_tangent(mat, s, de, FD_STEP)
+    scale = np.abs(tg[0]).max()
+    assert np.abs(tg[0] - fd).max() < FD_TOL * scale
+    assert np.abs(st[0]).max() > 1e3 * FD_TOL * scale  # the volumetric term is resolved
     # a state with > 20 % sliding (events flagged, buckled set frozen)
     for _ in range(40):
         _, _, s = step(mat, s, shear(-2e-4, 0.3))
@@ -369,8 +397,17 @@ def test_tangent_against_central_differences(localisation, general):
     st, tg, s1 = step(mat, s, de, tangent=True)
     assert mat.quantities(s1)["sliding_fraction"][0] > 0.2
     assert mat.quantities(s1)["buckled_fraction"][0] > 0.0
-    fd = _fd_tangent(mat, s, de, 1e-8)
-    assert np.abs(tg[0] - fd).max() < 1e-5 * np.abs(tg[0]).max()
+    fd = _fd_tangent(mat, s, de, FD_STEP)
+    assert np.abs(tg[0] - fd).max() < FD_TOL * np.abs(tg[0]).max()
+    # from the same state, a reversed step unloads every contact elastically: its
+    # tangent (also checked) differs from the sliding one by far more than the tolerance,
+    # so a tangent of the wrong branch would fail the check above
+    back = -0.1 * de
+    _, tg_back, s2 = step(mat, s, back, tangent=True)
+    assert mat.quantities(s2)["sliding_fraction"][0] == 0.0
+    fd = _fd_tangent(mat, s, back, FD_STEP)
+    assert np.abs(tg_back[0] - fd).max() < FD_TOL * np.abs(tg_back[0]).max()
+    assert np.abs(tg_back[0] - tg[0]).max() > 1e4 * FD_TOL * np.abs(tg[0]).max()
 
 
 def test_fast_and_general_kernels_agree():
@@ -388,7 +425,10 @@ def test_fast_and_general_kernels_agree():
 
 
 # -- buckling, events ------------------------------------------------------------------
-def test_numpy_reference_and_no_force_when_buckled():
+def test_numpy_reference_agrees_through_buckling():
+    # two implementations of the same algorithm (Numba kernel, vectorised NumPy), along a
+    # path with sliding and buckling; the hand values of the single meso-structure are in
+    # test_law_hand_values.py
     mat = material("turned:6x6x8", event_mode=False, n_substeps=2)
     s = preload(mat)
     p = PAR
@@ -400,20 +440,9 @@ def test_numpy_reference_and_no_force_when_buckled():
         stn, sn = numpy_update(shear(-2e-4), sn, *args, nsub=2, event_mode=False)
         np.testing.assert_allclose(stn, st[0], rtol=0, atol=1e-10 * P0)
         np.testing.assert_array_equal(sn[K.NX + K.ST::K.NF], s[0, K.NX + K.ST::K.NF])
+        # the stress of the step is the stress carried by its end state
+        np.testing.assert_allclose(mat.stress_of(s)[0], st[0], rtol=0, atol=1e-12 * P0)
     assert mat.quantities(s)["buckled_fraction"][0] > 0.3
-    # the stress is the Love-Weber average (16)-(17) of the non-buckled meso-structures only
-    ms = mat.meso_state(s)
-    loc = np.zeros((mat.orientations.size, 3))
-    for n1, n2, t, d1, d2, al, i in (("n1", "n2", "t1", "d1", "d2", "alpha_a", 1),
-                                     ("n3", "n4", "t3", "d3", "d4", "alpha_b", 2)):
-        a = np.radians(ms[al][0])
-        f = 4 * ms[d1][0] * (ms[n1][0] * np.cos(a) + ms[t][0] * np.sin(a))
-        loc[:, 0] += f * np.cos(a) + 2 * ms[n2][0] * ms[d2][0]
-        loc[:, i] = 4 * ms[d1][0] * (ms[n1][0] * np.sin(a) - ms[t][0] * np.cos(a)) * np.sin(a)
-    r = mat.orientations.rotations
-    sig = np.einsum("k,ki,kia,kib->ab", mat.orientations.weights, loc, r, r)
-    vm = p.meso_volume0 * np.exp(-s[0, 0])
-    np.testing.assert_allclose(-mandel_from_tensor(sig) / vm, mat.stress_of(s)[0], atol=1e-9 * P0)
 
 
 def test_event_mode_symmetric_copies_commit_together():

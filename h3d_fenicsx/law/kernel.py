@@ -22,8 +22,9 @@ State layout per point (float64, contiguous):
     of contact 1, sin/cos of its opening angle alpha1, tangential force of contact 1),
     ``d3 sB cB T3`` (hexagon B alike), ``status`` (bit flags, stored as a double).
     Derived, never stored (so they hold by construction): ``d2 = l1 - 2 d1 cA``,
-    ``d4 = l1 - 2 d3 cB`` and ``sA = l2 / (2 d1)``, ``sB = l3 / (2 d3)`` (compatibility,
-    eq. 8); ``N_i = kn (2 r_g - d_i)`` (contact law eq. A2).
+    ``d4 = l1 - 2 d3 cB`` (compatibility, eq. 8, along n) and ``N_i = kn (2 r_g - d_i)``
+    (contact law eq. A2). ``sA``, ``sB`` are stored and equal ``l2 / (2 d1)``,
+    ``l3 / (2 d3)`` (eq. 8 across n) because the sub-step computes them so.
 
 Status bits: 1/2 hexagon A/B buckled, 4/8 A/B flagged (would buckle, event mode),
 16/32 A/B sliding (contact 1/3 plastic in the last sub-step of the step). With

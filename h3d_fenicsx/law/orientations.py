@@ -86,6 +86,11 @@ class OrientationSet:
             raise ValueError(f"bad orientation arrays: rotations {p.shape}, weights {w.shape}")
         if not np.allclose(np.einsum("kij,klj->kil", p, p), np.eye(3), atol=1e-12):
             raise ValueError("rotations must be orthogonal")
+        det = np.linalg.det(p)
+        if np.any(det < 0.0):
+            k = int(np.flatnonzero(det < 0.0)[0])
+            raise ValueError(f"rotation {k} is a reflection (det = {det[k]:.3g}): the frames "
+                             "(n, t, w) must be right-handed, det = +1")
         if abs(w.sum() - 1.0) > 1e-12 or np.any(w <= 0.0):
             raise ValueError("weights must be positive and sum to 1")
         p.flags.writeable = False
