@@ -67,3 +67,46 @@ def plot_triaxial(path, curves: Sequence[Mapping[str, np.ndarray]],
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_cycles(path, eps_a: np.ndarray, q: np.ndarray, p: np.ndarray, eps_v: np.ndarray,
+                cycle: np.ndarray, drained: bool, title: str | None = None) -> Path:
+    """Save the panels of a cyclic test: q-eps_a loops, the q-p path, and (undrained)
+    the mean stress or (drained) the volumetric strain at the end of each cycle.
+
+    Args:
+        path: The PNG to write.
+        eps_a, q, p, eps_v: Per row (fractions, Pa, compression positive).
+        cycle: Cycle number of each row (0 before the first cycle).
+        drained: Which accumulation to show.
+        title: Figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    ax[0].plot(100 * eps_a, q / 1e3, lw=0.8)
+    ax[0].set(xlabel="axial strain (%)", ylabel="q (kPa)", title="q - axial strain")
+    ax[1].plot(p / 1e3, q / 1e3, lw=0.8)
+    ax[1].set(xlabel="p (kPa)", ylabel="q (kPa)", title="stress path")
+    numbers = [c for c in np.unique(cycle) if c > 0]
+    last = [int(np.flatnonzero(cycle == c)[-1]) for c in numbers]
+    if drained:
+        ax[2].plot(numbers, 100 * eps_v[last], "o-")
+        ax[2].set(ylabel="volumetric strain (%) [contraction +]")
+    else:
+        ax[2].plot(numbers, p[last] / 1e3, "o-")
+        ax[2].set(ylabel="p (kPa)")
+    ax[2].set(xlabel="cycle", title="at the end of each cycle")
+    for a in ax:
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -147,7 +147,7 @@ def test_truncated_or_missing_checkpoint_is_refused(comm, small_mesh, shared_tmp
         data = sorted((folder / "state.bp").glob("data.*"))[0]
         data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
     comm.barrier()
-    with pytest.raises(ckpt.CheckpointError, match="could not be read|misses|holds no"):
+    with pytest.raises(ckpt.CheckpointError, match="bytes, .* were written"):
         run_triaxial(comm, _settings(small_mesh, out), H3DMaterial(_params()), restart=out)
     if comm.rank == 0:
         (folder / "checkpoint.json").write_text('{"format": 1, "n_ranks"')

@@ -126,3 +126,12 @@ def test_names_and_errors():
                 "product:8x8x8+sum"):
         with pytest.raises(ValueError, match=r"unknown orientation set .*default.*product:"):
             orientation_set(bad)
+
+
+def test_reflections_are_refused():
+    from h3d_fenicsx.law.orientations import OrientationSet
+
+    mirror = np.diag([1.0, 1.0, -1.0])[None]
+    with pytest.raises(ValueError, match="rotation 0 is a reflection"):
+        OrientationSet("mirror", mirror, np.ones(1))
+    OrientationSet("identity", np.eye(3)[None], np.ones(1))  # a proper rotation is fine

@@ -189,7 +189,9 @@ def write_checkpoint(results: Path, comm, mesh, u, operator, meta: dict,
     _write_state(bp, comm, mesh, operator.state0, operator.points_per_cell)
     comm.barrier()
     if comm.rank == 0:
-        data = dict(meta, format=FORMAT_VERSION, n_ranks=comm.size)
+        # Sizes and checksums of the BP files: a truncated or altered file is refused
+        # before ADIOS2 reads it (which may block on a truncated file instead of failing).
+        data = dict(meta, format=FORMAT_VERSION, n_ranks=comm.size, files=_manifest(new))
         tmp = new / "checkpoint.json.tmp"
         tmp.write_text(json.dumps(data, indent=1, default=_json_default) + "\n")
         os.replace(tmp, new / "checkpoint.json")  # complete from here on
@@ -201,6 +203,43 @@ def write_checkpoint(results: Path, comm, mesh, u, operator, meta: dict,
     comm.barrier()
     size = folder_size(cur) if comm.rank == 0 else 0
     return cur, comm.bcast(size, root=0)
+
+
+def _manifest(folder: Path) -> dict[str, list]:
+    """``relative path -> [size, sha256]`` of the files under ``folder/state.bp``."""
+    out = {}
+    for f in sorted((folder / "state.bp").rglob("*")):
+        if f.is_file():
+            out[str(f.relative_to(folder))] = [f.stat().st_size, _sha256(f)]
+    return out
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def verify_files(folder: Path, meta: dict) -> None:
+    """Check the BP files of a checkpoint against the sizes and checksums it recorded.
+
+    Raises:
+        CheckpointError: a file is missing, truncated or altered.
+    """
+    files = meta.get("files")
+    if not isinstance(files, dict) or not files:
+        raise CheckpointError(f"checkpoint {str(folder)!r} lists no files")
+    for name, (size, digest) in files.items():
+        path = Path(folder) / name
+        if not path.is_file():
+            raise CheckpointError(f"checkpoint file {str(path)!r} is missing")
+        if path.stat().st_size != size:
+            raise CheckpointError(f"checkpoint file {str(path)!r} has {path.stat().st_size} "
+                                  f"bytes, {size} were written (truncated?)")
+        if _sha256(path) != digest:
+            raise CheckpointError(f"checkpoint file {str(path)!r} does not match its checksum")
 
 
 def _json_default(x):

@@ -389,7 +389,16 @@ def run_triaxial(
     meta = None
     if restart is not None:  # checked before the mesh is read
         folder = ckpt.find_checkpoint(restart)
-        meta = comm.bcast(ckpt.load_meta(folder) if comm.rank == 0 else None, root=0)
+        meta, error = None, None
+        if comm.rank == 0:
+            try:
+                meta = ckpt.load_meta(folder)
+                ckpt.verify_files(folder, meta)
+            except ckpt.CheckpointError as exc:
+                error = str(exc)
+        meta, error = comm.bcast((meta, error), root=0)
+        if error:
+            raise ckpt.CheckpointError(error)
         ckpt.check_compatible(meta, key)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
