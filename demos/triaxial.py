@@ -8,9 +8,13 @@ Run it (inside the image, from the project folder)::
 
 What it does, from top to bottom:
 
-1. reads the options and checks them: a bad value (a parameter out of range,
-   an unknown orientation set, a confining pressure <= 0, a missing mesh)
-   stops here with a message naming it, before any mesh is read;
+1. reads the options and checks them: a bad value (a parameter out of range
+   or NaN, an unknown orientation set, a confining pressure <= 0, a bad
+   parameter file, a mesh file that is missing or not a specimen mesh, a
+   results folder that cannot be created or written) stops here with exit
+   status 2 and a last line naming it, before the material point is loaded
+   and before the mesh is read (files are checked on rank 0, the verdict is
+   shared by all ranks);
 2. builds the 3D-H material (``--material elastic`` for the reference law) and,
    at one material point, compresses it isotropically to the confining
    pressure (paper section 4.2); that state is copied to every quadrature
@@ -31,17 +35,19 @@ collapses exits with status 1 and keeps what it wrote.
 """
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
 
 from mpi4py import MPI
 
-from h3d_fenicsx.fem.output import rank0_print
-from h3d_fenicsx.fem.solver import StepFailure
-from h3d_fenicsx.fem.triaxial import TriaxialSettings, run_triaxial
+# The finite element modules (DOLFINx, PETSc) are imported in main() once the options
+# have passed the checks: a bad input is refused without their start-up time.
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.law.elastic import LinearElastic
+from h3d_fenicsx.law.orientations import ALIASES
+from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
 
 HERE = Path(__file__).resolve().parent
 MESHES = HERE.parent / "meshes"
@@ -104,10 +110,8 @@ def build_material(args, log):
     from h3d_fenicsx.law.h3d import H3DMaterial
     from h3d_fenicsx.point.drivers import isotropic_compression
 
-    params = h3d_parameters.from_args(args)
+    params = parameters_from_cli(args)
     material = H3DMaterial(params)
-    if not args.p0 > 0:  # checked again by the settings; before the preload here
-        raise ValueError(f"confining pressure p0 = {args.p0 * 1e3!r} Pa must be > 0")
     t0 = time.perf_counter()
     preload = isotropic_compression(material, args.p0 * 1e3, n_steps=20)
     log(f"isotropic compression at the material point to {args.p0} kPa: "
@@ -115,12 +119,128 @@ def build_material(args, log):
     return material, preload.state
 
 
+def _check_values(args) -> None:
+    """Check the options that are plain values (the same verdict on every rank).
+
+    Raises:
+        ValueError: The first bad value, named as typed (in the units of the option).
+    """
+
+    def check(ok, name, value, unit, rule):
+        if not (math.isfinite(value) and ok):
+            raise ValueError(f"{name} = {value!r}{unit} is not allowed: it must be {rule}")
+
+    check(args.p0 > 0, "p0", args.p0, " kPa", "finite and > 0")
+    check(0 < args.final_strain <= 50, "final_strain", args.final_strain, " %",
+          "finite and in (0, 50] %")
+    check(0 < args.step <= args.final_strain, "step", args.step, " %",
+          f"finite, > 0 and <= final_strain ({args.final_strain!r} %)")
+    if args.max_step is not None:
+        check(args.max_step >= args.step, "max_step", args.max_step, " %",
+              f"finite and >= step ({args.step!r} %)")
+    check(0 < args.min_step <= args.step, "min_step", args.min_step, " %",
+          f"finite, > 0 and <= step ({args.step!r} %)")
+    check(args.degree in (1, 2, 3), "degree", args.degree, "", "1, 2 or 3")
+    check(args.write_every >= 0, "write_every", args.write_every, "",
+          "an integer >= 0 (0: fields at the end only)")
+    # Both laws' options are checked whichever is used: a bad value is never ignored.
+    check(args.young > 0, "young", args.young, " MPa", "finite and > 0")
+    check(-1 < args.poisson < 0.5, "poisson", args.poisson, "", "finite and in (-1, 0.5)")
+    name = parameters_from_cli(args).orientations  # the parameter file and values
+    if ALIASES.get(name, name).startswith("axisym:"):
+        raise ValueError(f"orientations = {name!r} is not allowed here: an axisym: set is "
+                         "valid only for loading axisymmetric about x1, and the specimen is "
+                         "loaded along x3 (use a full set, e.g. turned:16x16x16+sym)")
+
+
+def _check_mesh_file(path: Path) -> None:
+    """Check that ``path`` is a readable specimen mesh, as cheaply as possible (rank 0).
+
+    The header is read first (gmsh would otherwise interpret a file that is not a
+    mesh as a script), then the file is merged by gmsh and its volume and physical
+    groups are checked, as :func:`h3d_fenicsx.fem.mesh.read_specimen` needs them.
+
+    Raises:
+        ValueError: The file is missing, unreadable or not a specimen mesh.
+    """
+    from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP
+
+    name = repr(str(path))
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise ValueError(f"mesh file {name} {what}; generate one with 'python -m "
+                         f"h3d_fenicsx.fem.mesh {path}' or use one of meshes/*.msh")
+    try:
+        with path.open("rb") as f:
+            head = f.read(64)
+    except OSError as exc:
+        raise ValueError(f"mesh file {name} cannot be read: {exc.strerror or exc}") from None
+    if not head.lstrip().startswith(b"$MeshFormat"):
+        raise ValueError(f"mesh file {name} is not a gmsh .msh file (it does not start with "
+                         "$MeshFormat)")
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("check")
+        try:
+            gmsh.merge(str(path))
+        except Exception as exc:  # gmsh raises plain Exceptions on bad files
+            first = (str(exc).strip().splitlines() or ["unknown error"])[0]
+            raise ValueError(f"mesh file {name} could not be read as a gmsh mesh: "
+                             f"{first}") from None
+        if not gmsh.model.getEntities(3):
+            raise ValueError(f"mesh file {name} is not a specimen mesh: it has no volume")
+        found = {tag for dim, tag in gmsh.model.getPhysicalGroups(2)}
+        missing = {BOTTOM, TOP, LATERAL} - found
+        if missing:
+            raise ValueError(f"mesh file {name} lacks the physical groups {sorted(missing)} "
+                             f"(bottom={BOTTOM}, top={TOP}, lateral={LATERAL})")
+    finally:
+        gmsh.finalize()
+
+
+def check_arguments(args, comm) -> str | None:
+    """Check every option before any work; the first error message, the same on all ranks.
+
+    Values are checked on every rank, files (mesh, results folder) on rank 0; one
+    collective call shares the verdict, so that all ranks stop together.
+    """
+    error = None
+    try:
+        _check_values(args)
+        if comm.rank == 0:
+            _check_mesh_file(Path(args.mesh))
+            check_writable_folder(args.output, f"output = {str(args.output)!r}")
+    except ValueError as exc:
+        error = str(exc)
+    return next((e for e in comm.allgather(error) if e is not None), None)
+
+
+def rank0_print(comm):
+    """A print function that prints on rank 0 only (flushed)."""
+
+    def _print(*args, **kwargs):
+        if comm.rank == 0:
+            print(*args, **kwargs, flush=True)
+
+    return _print
+
+
 def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
     log = rank0_print(comm)
     args = parse_arguments(argv)
 
-    # 1. Options, checked before any work.
+    # 1. Options, checked before any work (status 2 and the message naming the value).
+    error = check_arguments(args, comm)
+    if error is not None:
+        log(f"error: {error}")
+        return 2
+    from h3d_fenicsx.fem.solver import StepFailure
+    from h3d_fenicsx.fem.triaxial import TriaxialSettings, run_triaxial
+
     settings = TriaxialSettings(
         mesh=args.mesh,
         confining_pressure=args.p0 * 1e3,
@@ -141,6 +261,9 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         log(f"error: {exc}")
         return 2
+    except DriverError as exc:  # the preload did not converge: a collapse, not an input
+        log(f"error: the isotropic compression at the material point failed: {exc}")
+        return 1
 
     # 3. The test.
     t0 = time.perf_counter()

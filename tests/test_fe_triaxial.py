@@ -166,8 +166,8 @@ def test_bad_inputs_name_the_value(comm, small_mesh, shared_tmp):
     "args, message",
     [
         (["--mesh", "missing.msh"], "missing.msh"),
-        (["--p0", "-20"], "p0 = -20000.0"),
-        (["--young", "-3"], "-3000000.0"),
+        (["--p0", "-20"], "p0 = -20.0 kPa"),
+        (["--young", "-3"], "young = -3.0 MPa"),
     ],
 )
 def test_demo_rejects_bad_input(args, message, tmp_path):

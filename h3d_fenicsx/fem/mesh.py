@@ -129,8 +129,17 @@ def read_specimen(path: str | Path, comm):
 
     # Read on rank 0 and tell the others whether it worked before entering the
     # collective mesh distribution (a failure there would otherwise hang them).
+    # gmsh.merge runs a file that is not a mesh as a .geo script: look at the header
+    # first (every .msh format, ASCII or binary, starts with $MeshFormat).
     error = None
     if comm.rank == 0:
+        try:
+            with path.open("rb") as f:
+                if not f.read(64).lstrip().startswith(b"$MeshFormat"):
+                    error = "it does not start with $MeshFormat"
+        except OSError as exc:
+            error = exc.strerror or str(exc)
+    if error is None and comm.rank == 0:
         gmsh.initialize()
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add("specimen")
@@ -139,7 +148,7 @@ def read_specimen(path: str | Path, comm):
             if not gmsh.model.getEntities(3):
                 error = "it has no volume"
         except Exception as exc:  # gmsh raises plain Exceptions on bad files
-            error = str(exc)
+            error = (str(exc).strip().splitlines() or ["unknown error"])[0]
         if error is not None:
             gmsh.finalize()
     error = comm.bcast(error, root=0)
@@ -167,19 +176,53 @@ def read_specimen(path: str | Path, comm):
 
 
 def main(argv=None) -> None:
+    """Command line: mesh a specimen (``python -m h3d_fenicsx.fem.mesh OUTPUT.msh``).
+
+    Every option and the output path are checked before gmsh starts: a bad one
+    (NaN included) exits with status 2 and a last line naming it, as argparse's
+    own errors do.
+    """
+    import math
+    import os
+    import tempfile
+
     parser = argparse.ArgumentParser(
-        prog="python -m h3d_fenicsx.fem.mesh", description="Mesh a cylindrical triaxial specimen."
+        prog="python -m h3d_fenicsx.fem.mesh", description="Mesh a cylindrical triaxial specimen.",
+        epilog="A bad value (out of range, NaN) or an output that cannot be written exits "
+               "with status 2 before any meshing.",
     )
-    parser.add_argument("output", type=Path, help="output .msh file")
-    parser.add_argument("--diameter", type=float, default=DEFAULT_DIAMETER, help="D in m")
-    parser.add_argument("--slenderness", type=float, default=2.0, help="H/D")
+    parser.add_argument("output", type=Path,
+                        help="output .msh file (its folder is created and must be writable)")
+    parser.add_argument("--diameter", type=float, default=DEFAULT_DIAMETER, help="D in m, > 0")
+    parser.add_argument("--slenderness", type=float, default=2.0, help="H/D, > 0")
     parser.add_argument(
-        "--cells-across", type=int, default=4, help="element edges across the diameter"
+        "--cells-across", type=int, default=4, help="element edges across the diameter, >= 1"
     )
     args = parser.parse_args(argv)
-    out = generate_cylinder(args.output, args.diameter, args.slenderness, args.cells_across)
+    for name, value, unit in (("diameter", args.diameter, " m"),
+                              ("slenderness", args.slenderness, "")):
+        if not (math.isfinite(value) and value > 0):
+            parser.error(f"{name} = {value!r}{unit} is not allowed: it must be finite and > 0")
+    if args.cells_across < 1:
+        parser.error(f"cells_across = {args.cells_across!r} is not allowed: it must be an "
+                     "integer >= 1")
+    out = args.output
+    if out.suffix != ".msh":
+        parser.error(f"output = {str(out)!r} is not allowed: it must end in .msh")
+    if out.is_dir():
+        parser.error(f"output = {str(out)!r} is not allowed: it is a folder")
+    try:  # the folder exists (created) and takes a file
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out.parent, prefix=".h3d-write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        why = ("a file is in the way" if isinstance(exc, FileExistsError | NotADirectoryError)
+               else exc.strerror or exc)
+        parser.error(f"output = {str(out)!r} is not allowed: the folder {str(out.parent)!r} "
+                     f"cannot be created or written ({why})")
+    out = generate_cylinder(out, args.diameter, args.slenderness, args.cells_across)
     print(f"wrote {out}")
-
 
 if __name__ == "__main__":
     main()

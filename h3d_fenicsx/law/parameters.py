@@ -256,13 +256,21 @@ class H3DParameters:
     def from_toml(cls, path) -> H3DParameters:
         """Load from a flat TOML file (keys as the constructor's arguments)."""
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"parameter file {str(path)!r} is a folder, not a TOML file")
         if not path.is_file():
             raise FileNotFoundError(f"parameter file {str(path)!r} does not exist")
-        with path.open("rb") as f:
-            try:
+        try:
+            with path.open("rb") as f:
                 data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"parameter file {str(path)!r} is not valid TOML: {exc}") from None
+        except OSError as exc:
+            raise ValueError(f"parameter file {str(path)!r} cannot be read: "
+                             f"{exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"parameter file {str(path)!r} is not valid TOML: it is not "
+                             f"UTF-8 text ({exc.reason})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"parameter file {str(path)!r} is not valid TOML: {exc}") from None
         return cls.from_dict(data, source=f"parameter file {str(path)!r}")
 
     def with_overrides(self, **kw) -> H3DParameters:

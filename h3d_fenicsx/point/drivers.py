@@ -258,6 +258,7 @@ class PointResults:
             tension positive): pass it as ``strain=`` to continue the run.
         meta: Inputs of the run (material description, increments, ...).
         preload: The results of the preloading run (isotropic compression), if any.
+        stage: Stage number of each row of a programme (:mod:`h3d_fenicsx.point.paths`).
     """
 
     test: str
@@ -281,6 +282,7 @@ class PointResults:
     end_strain: np.ndarray
     meta: dict = field(default_factory=dict)
     preload: PointResults | None = None
+    stage: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -291,6 +293,7 @@ class PointResults:
         """The CSV columns, in order."""
         cols: dict[str, np.ndarray] = {
             "step": np.arange(len(self.eps_a)),
+            **({} if self.stage is None else {"stage": self.stage}),
             "eps_a": self.eps_a,
             "q_Pa": self.q,
             "p_Pa": self.p,
@@ -338,7 +341,7 @@ class PointResults:
 def _fmt(v) -> str:
     if isinstance(v, int | np.integer):
         return str(int(v))
-    return f"{float(v):.17g}"
+    return f"{float(v) + 0.0:.17g}"  # + 0.0: no "-0" in the file
 
 
 def read_csv(path) -> dict[str, np.ndarray]:
@@ -534,8 +537,9 @@ class PointDriver:
         try:
             return self._controller.run(0.0, 1.0)
         except StepFailure as exc:
+            buckled = self.quantities().get("buckled_fraction", 0.0)
             lost = ("; the material point carries no stress any more (all its "
-                    "load-carrying sub-structures are lost)" if not np.any(self.stress) else "")
+                    "load-carrying sub-structures are lost)" if buckled >= 1.0 - 1e-12 else "")
             raise ConvergenceError(
                 f"step '{control.key}' did not converge with the smallest increment "
                 f"({exc.why}); the state was not committed{lost}") from None
@@ -796,17 +800,7 @@ def drained_triaxial(material: Material, state, eps_a_max: float, d_eps: float,
     if confining is None:
         confining = -0.5 * (drv.stress[r1] + drv.stress[r2])
     confining = _check_positive("confining", confining, " Pa")
-    cols, rows = _shear_control(opt)
-    eye = np.eye(6)
-    fixed = np.zeros(6)
-    fixed[a] = -d_eps
-    if opt.axisymmetric:  # one lateral unknown, the mean lateral stress controlled
-        ctrl = StepControl(fixed, (eye[r1] + eye[r2]).reshape(6, 1),
-                           0.5 * (eye[r1] + eye[r2]).reshape(1, 6), [-confining], key="drained")
-    else:
-        target = np.array([-confining, -confining] + [0.0] * len(cols))
-        ctrl = StepControl(fixed, eye[:, [r1, r2] + cols], eye[[r1, r2] + rows, :], target,
-                           key="drained")
+    ctrl = drained_control(a, d_eps, confining, opt)
     rec = _Recorder(drv, "drained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
                                            "confining": confining, **material.describe()})
     _run_steps(drv, rec, (ctrl for _ in range(n)))
@@ -827,6 +821,34 @@ def undrained_triaxial(material: Material, state, eps_a_max: float, d_eps: float
     Args: as :func:`drained_triaxial` (no confining pressure).
     """
     a, n, opt, drv = _axial_setup(material, state, eps_a_max, d_eps, axis, options, strain)
+    ctrl = undrained_control(a, d_eps, opt)
+    rec = _Recorder(drv, "undrained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
+                                             **material.describe()})
+    _run_steps(drv, rec, (ctrl for _ in range(n)))
+    return rec.results()
+
+
+def drained_control(a: int, d_eps: float, confining: float, opt: DriverOptions,
+                    key: str = "drained") -> StepControl:
+    """A drained triaxial step: axial compression ``d_eps`` (< 0: extension) along axis
+    ``a``, the lateral stresses held at ``confining`` (Pa, compression positive), the
+    shear stresses at zero (unless ``opt.shear == "strain"``)."""
+    r1, r2 = _lateral(a)
+    cols, rows = _shear_control(opt)
+    eye = np.eye(6)
+    fixed = np.zeros(6)
+    fixed[a] = -d_eps
+    if opt.axisymmetric:  # one lateral unknown, the mean lateral stress controlled
+        return StepControl(fixed, (eye[r1] + eye[r2]).reshape(6, 1),
+                           0.5 * (eye[r1] + eye[r2]).reshape(1, 6), [-confining], key=key)
+    target = np.array([-confining, -confining] + [0.0] * len(cols))
+    return StepControl(fixed, eye[:, [r1, r2] + cols], eye[[r1, r2] + rows, :], target, key=key)
+
+
+def undrained_control(a: int, d_eps: float, opt: DriverOptions,
+                      key: str = "undrained") -> StepControl:
+    """An undrained (constant volume) triaxial step: axial compression ``d_eps`` (< 0:
+    extension), the lateral increments summing to ``d_eps`` with equal lateral stresses."""
     r1, r2 = _lateral(a)
     fixed = np.zeros(6)
     fixed[a] = -d_eps
@@ -838,11 +860,36 @@ def undrained_triaxial(material: Material, state, eps_a_max: float, d_eps: float
     lead = [] if opt.axisymmetric else [diff]  # axisymmetric: lateral increments equal
     free = np.column_stack(lead + [eye[:, c] for c in cols]) if lead or cols else np.zeros((6, 0))
     rws = np.vstack(lead + [eye[c] for c in rows]) if lead or rows else np.zeros((0, 6))
-    ctrl = StepControl(fixed, free, rws, np.zeros(len(lead) + len(cols)), key="undrained")
-    rec = _Recorder(drv, "undrained", axis, {"eps_a_max": eps_a_max, "d_eps": d_eps,
-                                             **material.describe()})
-    _run_steps(drv, rec, (ctrl for _ in range(n)))
-    return rec.results()
+    return StepControl(fixed, free, rws, np.zeros(len(lead) + len(cols)), key=key)
+
+
+def deviator_control(a: int, q: float, opt: DriverOptions, confining: float | None = None,
+                     key: str = "deviator") -> StepControl:
+    """A step that reaches the deviator ``q = sigma_a - sigma_r`` (Pa) exactly.
+
+    Drained (``confining`` given): every stress controlled, the lateral ones at
+    ``confining``. Undrained (``confining`` None): at constant volume, the axial strain
+    increment (lateral ones -1/2 of it) is the unknown that makes q the target.
+    """
+    r1, r2 = _lateral(a)
+    eye = np.eye(6)
+    q_row = -(eye[a] - 0.5 * (eye[r1] + eye[r2]))  # soil q of a Mandel stress
+    cols, rows = _shear_control(opt)
+    if confining is not None:
+        if opt.axisymmetric:
+            free = np.column_stack([eye[a], eye[r1] + eye[r2]])
+            rws = np.vstack([q_row, 0.5 * (eye[r1] + eye[r2])])
+            return StepControl(np.zeros(6), free, rws, [q, -confining], key=key)
+        free = eye[:, [a, r1, r2] + cols]
+        rws = np.vstack([q_row, eye[r1], eye[r2]] + [eye[c] for c in rows])
+        return StepControl(np.zeros(6), free, rws, [q, -confining, -confining] + [0.0] * len(cols),
+                           key=key)
+    along = -eye[a] + 0.5 * (eye[r1] + eye[r2])  # axial compression at constant volume
+    diff = eye[r1] - eye[r2]
+    lead = [along] if opt.axisymmetric else [along, diff]
+    free = np.column_stack(lead + [eye[:, c] for c in cols])
+    rws = np.vstack([q_row] + ([] if opt.axisymmetric else [diff]) + [eye[c] for c in rows])
+    return StepControl(np.zeros(6), free, rws, [q] + [0.0] * (len(lead) - 1 + len(cols)), key=key)
 
 
 def oedometric_compression(material: Material, state, eps_a_max: float, d_eps: float,
@@ -1119,8 +1166,10 @@ def check_writable_folder(folder: Path, what: str) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
+        why = ("a file is in the way" if isinstance(exc, FileExistsError | NotADirectoryError)
+               else exc.strerror or exc)
         raise ValueError(f"{what} is not allowed: the folder {str(folder)!r} cannot be "
-                         f"created or written ({exc.strerror or exc})") from None
+                         f"created or written ({why})") from None
 
 
 def _parse_sets(items: list[str]) -> tuple[list[str], list[float]]:
@@ -1182,9 +1231,13 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
     """Check every option and build the material; raise naming the first bad value.
 
     Cheap: no step of the law is run and no output written (the output folder is
-    created and a probe file written and removed in it).
+    created and a probe file written and removed in it); the 3D-H material, whose
+    orientation set may take seconds to build, comes last.
     """
+    import dataclasses
+
     from h3d_fenicsx.law.elastic import LinearElastic
+    from h3d_fenicsx.law.orientations import ALIASES
 
     _check_positive("p0", args.p0, " Pa")
     _check_count("n_iso", args.n_iso)
@@ -1201,13 +1254,11 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
     # Both laws' options are checked whichever is used: a bad value is never ignored.
     elastic = LinearElastic(args.young, args.poisson)
     params = parameters_from_cli(args)
-    if args.material == "elastic":
-        material, axisymmetric = elastic, False
-    else:
-        material = make_h3d_material(params)
-        axisymmetric = material.orientations.axisymmetric
-        if axisymmetric:
-            _check_axisymmetric(args, params.orientations, control, values)
+    h3d = args.material == "h3d"
+    name = params.orientations
+    axisymmetric = h3d and ALIASES.get(name, name).startswith("axisym:")
+    if axisymmetric:
+        _check_axisymmetric(args, name, control, values)
     opt = DriverOptions(tol=args.tol, max_iter=args.max_iter, shear=args.shear,
                         progress_every=args.progress,  # sub-steps: --substeps (parameters)
                         axisymmetric=axisymmetric)
@@ -1223,6 +1274,11 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
     for path in (csv_path, png_path):
         if path is not None and path.is_dir():
             raise DriverError(f"out = {out!r} is not allowed: {str(path)!r} is a folder")
+    material = make_h3d_material(params) if h3d else elastic
+    if h3d and material.orientations.axisymmetric != axisymmetric:  # the set says
+        if material.orientations.axisymmetric:
+            _check_axisymmetric(args, name, control, values)
+        opt = dataclasses.replace(opt, axisymmetric=material.orientations.axisymmetric)
     return _CliPlan(material, opt, csv_path, png_path, segment)
 
 
