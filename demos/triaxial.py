@@ -24,18 +24,24 @@ What it does, from top to bottom:
    retried when Newton fails and grown again after easy steps; buckling events
    of the meso-structures are committed and re-equilibrated inside each step;
 4. writes, in the results folder: ``history.csv`` (one row per load step),
-   ``history.png`` (q, eps_v and q/p against eps_a), ``fields.xdmf/.h5``
-   (displacement, stress and the per-point quantities -- void ratio, buckled
-   and sliding fractions, mean opening angles -- as cell averages, every
-   ``--write-every`` steps; open in ParaView) and ``run.json`` (options,
-   parameters, mesh checksum, versions).
+   ``history.png`` (q, eps_v, q/p and e against eps_a, q-p, e-log p),
+   ``fields.xdmf/.h5`` (displacement, stress and the per-point quantities --
+   void ratio, buckled and sliding fractions, mean opening angles -- as cell
+   averages, every ``--write-every`` steps; open in ParaView), ``run.json``
+   (options, parameters, mesh checksum, versions) and ``checkpoint/`` (every
+   ``--checkpoint-every`` steps or ``--checkpoint-minutes``, and at the end).
+
+Long runs: Ctrl-C or SIGTERM stops the run at the next committed step, writes a
+checkpoint and the outputs, prints the command that continues it
+(``--restart RESULTS``) and exits with status 3.
 
 Signs in the outputs follow soil mechanics: compression positive. A run that
-collapses exits with status 1 and keeps what it wrote.
+collapses exits with status 1 and keeps what it wrote; a bad input exits with 2.
 """
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -87,12 +93,26 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--degree", type=int, default=None,
                         help=f"displacement degree [default: {DEFAULTS['degree']}]")
     parser.add_argument("--write-every", type=int, default=25, help="fields every N steps")
-    parser.add_argument("--output", type=Path, default=Path("results"), help="results folder")
+    parser.add_argument("--output", type=Path, default=None,
+                        help="results folder [default: results, or the --restart folder]")
+    long = parser.add_argument_group("long runs: checkpoints and restart")
+    long.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                      help="write a checkpoint every N load steps [default: every "
+                           "--checkpoint-minutes of wall time]; one is always written at the "
+                           "end, after a failure, and on SIGINT/SIGTERM")
+    long.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
+                      help="wall time between checkpoints when --checkpoint-every is not given")
+    long.add_argument("--restart", type=Path, default=None, metavar="DIR",
+                      help="continue the run stored in the results folder DIR from its last "
+                           "checkpoint (same mesh, parameters and number of ranks; the final "
+                           "strain and the output cadence may change)")
     h3d_parameters.add_arguments(parser)
     elastic = parser.add_argument_group("linear elastic law (--material elastic)")
     elastic.add_argument("--young", type=float, default=50.0, help="Young's modulus E (MPa)")
     elastic.add_argument("--poisson", type=float, default=0.3, help="Poisson's ratio")
     args = parser.parse_args(argv)
+    if args.output is None:
+        args.output = args.restart if args.restart is not None else Path("results")
     preset = QUICK if args.quick else DEFAULTS
     for key in ("mesh", "degree", "step", "final_strain"):
         if getattr(args, key) is None:
@@ -103,8 +123,8 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     return args
 
 
-def build_material(args, log):
-    """The law, and (3D-H) its state after isotropic compression to p0."""
+def build_material(args, log, preload: bool = True):
+    """The law, and (3D-H, if ``preload``) its state after isotropic compression to p0."""
     if args.material == "elastic":
         return LinearElastic(args.young * 1e6, args.poisson), None
     from h3d_fenicsx.law.h3d import H3DMaterial
@@ -112,6 +132,8 @@ def build_material(args, log):
 
     params = parameters_from_cli(args)
     material = H3DMaterial(params)
+    if not preload:
+        return material, None
     t0 = time.perf_counter()
     preload = isotropic_compression(material, args.p0 * 1e3, n_steps=20)
     log(f"isotropic compression at the material point to {args.p0} kPa: "
@@ -143,6 +165,11 @@ def _check_values(args) -> None:
     check(args.degree in (1, 2, 3), "degree", args.degree, "", "1, 2 or 3")
     check(args.write_every >= 0, "write_every", args.write_every, "",
           "an integer >= 0 (0: fields at the end only)")
+    if args.checkpoint_every is not None:
+        check(args.checkpoint_every >= 1, "checkpoint_every", args.checkpoint_every, "",
+              "an integer >= 1 (load steps)")
+    check(args.checkpoint_minutes > 0, "checkpoint_minutes", args.checkpoint_minutes, " min",
+          "finite and > 0")
     # Both laws' options are checked whichever is used: a bad value is never ignored.
     check(args.young > 0, "young", args.young, " MPa", "finite and > 0")
     check(-1 < args.poisson < 0.5, "poisson", args.poisson, "", "finite and in (-1, 0.5)")
@@ -213,9 +240,30 @@ def check_arguments(args, comm) -> str | None:
         if comm.rank == 0:
             _check_mesh_file(Path(args.mesh))
             check_writable_folder(args.output, f"output = {str(args.output)!r}")
+            if args.restart is not None:
+                from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
+
+                load_meta(find_checkpoint(args.restart))  # complete and readable
     except ValueError as exc:
         error = str(exc)
     return next((e for e in comm.allgather(error) if e is not None), None)
+
+
+def _continue_command(output: Path) -> str:
+    """The command line of this run with ``--restart OUTPUT`` (and no earlier --restart)."""
+    argv, skip = [], False
+    for a in sys.argv[1:]:
+        if skip:
+            skip = False
+            continue
+        if a == "--restart":
+            skip = True
+            continue
+        if not a.startswith("--restart="):
+            argv.append(a)
+    ranks = MPI.COMM_WORLD.size
+    prefix = f"mpirun -n {ranks} " if ranks > 1 else ""
+    return f"{prefix}python {sys.argv[0]} {' '.join(argv)} --restart {output}".replace("  ", " ")
 
 
 def rank0_print(comm):
@@ -238,8 +286,9 @@ def main(argv=None) -> int:
     if error is not None:
         log(f"error: {error}")
         return 2
+    from h3d_fenicsx.fem.checkpoint import CheckpointError
     from h3d_fenicsx.fem.solver import StepFailure
-    from h3d_fenicsx.fem.triaxial import TriaxialSettings, run_triaxial
+    from h3d_fenicsx.fem.triaxial import RunInterrupted, TriaxialSettings, run_triaxial
 
     settings = TriaxialSettings(
         mesh=args.mesh,
@@ -256,8 +305,11 @@ def main(argv=None) -> int:
     )
     try:
         settings.validate()
-        # 2. The material (and its preloaded state).
-        material, initial_state = build_material(args, log)
+        # 2. The material (and its preloaded state, unless the run is continued).
+        if args.restart is not None:
+            material, initial_state = build_material(args, log, preload=False)
+        else:
+            material, initial_state = build_material(args, log)
     except (ValueError, FileNotFoundError) as exc:
         log(f"error: {exc}")
         return 2
@@ -270,14 +322,26 @@ def main(argv=None) -> int:
     log(f"drained triaxial test: p0 = {args.p0} kPa, to {args.final_strain} % axial strain, "
         f"increment {args.step} %, {args.platens} platens, {comm.size} MPI rank(s)")
     log(f"material: {material.describe()}")
+    hook = os.environ.get("H3D_TEST_INTERRUPT_AT_STEP")  # test hook: as if SIGTERM came
     try:
         history, specimen, stepper = run_triaxial(
             comm, settings, material, initial_state=initial_state, log=log,
-            metadata={"command_line": sys.argv},
+            metadata={"command_line": sys.argv}, restart=args.restart,
+            checkpoint_every=args.checkpoint_every,
+            checkpoint_wall_s=60.0 * args.checkpoint_minutes,
+            interrupt_at_step=int(hook) if hook else None,
         )
+    except CheckpointError as exc:
+        log(f"error: cannot continue from {str(args.restart)!r}: {exc}")
+        return 2
+    except RunInterrupted as exc:
+        log(f"interrupted: {exc}; checkpoint in {exc.checkpoint}\n"
+            f"continue with: {_continue_command(args.output)}")
+        return 3
     except StepFailure as exc:
         log(f"error: the run collapsed: {exc}\n"
-            f"the results up to the last converged step are in {settings.output}/")
+            f"the results up to the last converged step are in {settings.output}/ "
+            f"(with a checkpoint of it in {settings.output}/checkpoint)")
         return 1
 
     # 4. Summary: where the time went.

@@ -394,6 +394,9 @@ def test_h3d_fe_demo_fidelity_within_2_percent_of_the_fine_reference():
     import importlib.util
     from pathlib import Path
 
+    from conftest import require
+
+    require("mpi4py")  # the demo imports it (skipped on a host without it, never in the image)
     path = Path(__file__).resolve().parents[1] / "demos" / "triaxial.py"
     spec = importlib.util.spec_from_file_location("triaxial_demo", path)
     demo = importlib.util.module_from_spec(spec)

@@ -131,3 +131,44 @@ def test_unreachable_target_is_an_error_naming_it():
     stages = [paths.Stage("isotropic", p=P0), paths.Stage("drained", q=5e6, d_eps=1e-3)]
     with pytest.raises(dr.DriverError, match="q = 5000000.0 Pa is not reached"):
         paths.run_programme(_h3d(), stages)
+
+
+def test_cli_cyclic_and_path_give_the_python_numbers(tmp_path):
+    common = ["--material", "elastic", "--young", str(E), "--poisson", str(NU), "--p0",
+              str(P0), "--n-iso", "4", "--d-eps", "2e-4", "--no-png"]
+    assert dr.main(["cyclic", "--q-max", "150e3", "--q-min=-50e3", "--cycles", "2",
+                    *common, "--out", str(tmp_path / "cyc")]) == 0
+    cli = dr.read_csv(tmp_path / "cyc.csv")
+    stages = [_iso()] + paths.cyclic_stages(2, q_max=150e3, q_min=-50e3, d_eps=2e-4)
+    py = paths.run_programme(LinearElastic(E, NU), stages, test="cyclic")
+    py.to_csv(tmp_path / "py.csv")
+    ref = dr.read_csv(tmp_path / "py.csv")
+    for col in ("stage", "eps_a", "q_Pa", "p_Pa", "eps_v"):
+        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+    prog = tmp_path / "prog.toml"
+    prog.write_text('[[stage]]\ntype = "isotropic"\np = 1e5\nn_steps = 4\n'
+                    '[[stage]]\ntype = "undrained"\neps_a = 1e-3\nd_eps = 2e-4\n')
+    assert dr.main(["path", str(prog), *common, "--out", str(tmp_path / "prog")]) == 0
+    out = dr.read_csv(tmp_path / "prog.csv")
+    np.testing.assert_allclose(out["q_Pa"][-1], 3 * G * 1e-3, rtol=1e-9)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["cyclic", "--q-max", "1e5"], "q_min = None"),
+    (["cyclic", "--q-max", "1e5", "--q-min", "nan"], "q_min = nan"),
+    (["cyclic", "--q-max", "1e5", "--q-min", "0", "--cycles", "0"], "cycles = 0"),
+    (["cyclic", "--q-max", "1e5", "--q-min", "0", "--eps-min", "0"], "one pair"),
+    (["path"], "give the programme file"),
+    (["path", "/no/such/prog.toml"], "/no/such/prog.toml"),
+])
+def test_cli_cyclic_and_path_bad_input_exits_2(capsys, args, message):
+    assert dr.main([*args, "--material", "elastic", "--no-png", "--out", "/tmp/h3d-x"]) == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_cli_cyclic_that_cannot_reach_its_limit_exits_1_and_keeps_the_steps(tmp_path, capsys):
+    args = ["cyclic", "--q-max", "5e6", "--q-min", "0", "--cycles", "1", "--d-eps", "1e-3",
+            "--orientations", "turned:12x12x12+sym", "--no-png", "--out", str(tmp_path / "c")]
+    assert dr.main(args) == 1
+    assert "is not reached" in capsys.readouterr().err
+    assert len(dr.read_csv(tmp_path / "c.csv")["q_Pa"]) > 21  # isotropic + shear steps

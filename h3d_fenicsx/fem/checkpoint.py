@@ -37,6 +37,8 @@ import hashlib
 import json
 import os
 import shutil
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -188,6 +190,10 @@ def write_checkpoint(results: Path, comm, mesh, u, operator, meta: dict,
         adios4dolfinx.write_function_on_input_mesh(bp, predictor, name="predictor")
     _write_state(bp, comm, mesh, operator.state0, operator.points_per_cell)
     comm.barrier()
+    pause = os.environ.get("H3D_TEST_CHECKPOINT_PAUSE")  # test hook: a kill lands here
+    if pause and (results / NAME).exists():
+        print(f"h3d-test: checkpoint paused in {new}", file=sys.stderr, flush=True)
+        time.sleep(float(pause))
     if comm.rank == 0:
         # Sizes and checksums of the BP files: a truncated or altered file is refused
         # before ADIOS2 reads it (which may block on a truncated file instead of failing).

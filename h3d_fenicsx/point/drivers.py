@@ -1034,7 +1034,7 @@ def plot_results(results: Sequence[PointResults], path, labels: Sequence[str] | 
 # Command line
 # --------------------------------------------------------------------------------------
 
-TESTS = ("isotropic", "drained", "undrained", "oedometric", "mixed")
+TESTS = ("isotropic", "drained", "undrained", "oedometric", "mixed", "cyclic", "path")
 
 #: The help text on the ``axisym:`` orientation sets (``--help`` epilog).
 _AXISYM_HELP = (
@@ -1073,7 +1073,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "--no-preload); writes PREFIX.csv (one row per step, full precision) "
                     "and PREFIX.png.",
         epilog=_AXISYM_HELP)
-    p.add_argument("test", choices=TESTS, help="the test to run")
+    p.add_argument("test", choices=TESTS,
+                   help="the test to run ('cyclic': triaxial cycles, see the cyclic options; "
+                        "'path': a staged programme from FILE)")
+    p.add_argument("file", nargs="?", default=None,
+                   help="path: the programme, a TOML file of [[stage]] tables (type = "
+                        "isotropic | drained | undrained; p, q in Pa or eps_a; d_eps; see "
+                        "h3d_fenicsx.point.paths); its isotropic stage replaces --p0")
     p.add_argument("--material", choices=("h3d", "elastic"), default="h3d",
                    help="constitutive law (default: h3d with the calibrated defaults)")
     p.add_argument("--young", type=float, default=100e6, help="elastic: E in Pa")
@@ -1103,6 +1109,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output prefix: writes PREFIX.csv and PREFIX.png (default h3d-<test>); "
                         "its folder is created and must be writable")
     p.add_argument("--no-png", action="store_true", help="do not write the PNG")
+    c = p.add_argument_group(
+        "cyclic", "triaxial cycles after the isotropic compression to --p0, between two "
+                  "deviator stresses (--q-max, --q-min) or two axial strains (--eps-max, "
+                  "--eps-min; from the start of the cycles), each branch in increments "
+                  "--d-eps and ending exactly on its limit")
+    c.add_argument("--cycles", type=int, default=10, help="number of cycles")
+    c.add_argument("--undrained", action="store_true",
+                   help="undrained (constant volume) cycles; default drained")
+    c.add_argument("--q-max", type=float, default=None, help="upper deviator stress (Pa)")
+    c.add_argument("--q-min", type=float, default=None, help="lower deviator stress (Pa)")
+    c.add_argument("--eps-min", type=float, default=None,
+                   help="lower axial strain; with it, --eps-max is the upper one")
     h3d_parameters.add_arguments(p)
     return p
 
@@ -1201,6 +1219,7 @@ class _CliPlan:
     csv_path: Path
     png_path: Path | None
     segment: PathSegment | None = None
+    stages: list | None = None
 
 
 def _check_axisymmetric(args: argparse.Namespace, name: str, control, values) -> None:
@@ -1264,6 +1283,7 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
                         axisymmetric=axisymmetric)
     segment = (PathSegment("".join(control), values, args.steps) if args.test == "mixed"
                else None)
+    stages = _programme_stages(args) if args.test in ("cyclic", "path") else None
     out = args.out if args.out else f"h3d-{args.test}"
     prefix = Path(out)
     if prefix.name in ("", ".", ".."):
@@ -1279,7 +1299,34 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
         if material.orientations.axisymmetric:
             _check_axisymmetric(args, name, control, values)
         opt = dataclasses.replace(opt, axisymmetric=material.orientations.axisymmetric)
-    return _CliPlan(material, opt, csv_path, png_path, segment)
+    return _CliPlan(material, opt, csv_path, png_path, segment, stages)
+
+
+def _programme_stages(args: argparse.Namespace) -> list:
+    """The stages of ``cyclic`` (from the options) or ``path`` (from the file), checked."""
+    from h3d_fenicsx.point import paths
+
+    if args.test == "path":
+        if args.file is None:
+            raise DriverError("path: give the programme file, e.g. 'path programme.toml'")
+        stages, axis = paths.load_programme(args.file)
+        if axis != args.axis and args.axis != "x1":
+            raise DriverError(f"axis = {args.axis!r} differs from the programme's {axis!r}")
+        args.axis = axis
+        return stages
+    if args.file is not None:
+        raise DriverError(f"file = {args.file!r} is not allowed with 'cyclic' (only 'path')")
+    for name in ("q_max", "q_min", "eps_min"):
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise DriverError(f"{name} = {v!r} is not allowed: it must be finite")
+    by_strain = args.eps_min is not None
+    stages = paths.cyclic_stages(
+        _check_count("cycles", args.cycles), drained=not args.undrained,
+        q_max=args.q_max, q_min=args.q_min,
+        eps_max=args.eps_max if by_strain else None, eps_min=args.eps_min,
+        d_eps=args.d_eps)
+    return [paths.Stage("isotropic", p=args.p0, n_steps=args.n_iso), *stages]
 
 
 def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> PointResults:
@@ -1293,6 +1340,8 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
     """
     plan = _check_cli(args)
     material, opt = plan.material, plan.options
+    if plan.stages is not None:
+        return _run_programme_cli(args, plan, log)
     if args.test == "mixed":
         state, strain = None, None
         if not args.no_preload:
@@ -1324,6 +1373,33 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
     return res
 
 
+def _run_programme_cli(args: argparse.Namespace, plan: _CliPlan, log) -> PointResults:
+    """``cyclic`` and ``path``: run the stages, write the CSV (with a ``stage`` column) and
+    the PNG (cyclic: q-eps_a loops, q-p, p or eps_v per cycle; path: the six panels)."""
+    import dataclasses
+
+    from h3d_fenicsx.plotting import plot_cycles
+    from h3d_fenicsx.point import paths
+
+    opt = dataclasses.replace(plan.options, stop_on_failure=True)  # keep what was done
+    res = paths.run_programme(plan.material, plan.stages, args.axis, opt, test=args.test)
+    csv_path = res.to_csv(plan.csv_path)
+    log(f"wrote {csv_path}")
+    if plan.png_path is not None:
+        title = f"{args.test} ({args.material}, axis {args.axis})"
+        if args.test == "cyclic":
+            cycle = np.where(res.stage >= 2, res.stage // 2, 0)
+            png = plot_cycles(plan.png_path, res.eps_a, res.q, res.p, res.eps_v, cycle,
+                              drained=not args.undrained, title=title)
+        else:
+            png = res.plot(plan.png_path, title=title)
+        log(f"wrote {png}")
+    if "failed" in res.meta:
+        raise ConvergenceError(f"{res.meta['failed']} (the steps before it are in "
+                               f"{str(csv_path)!r})")
+    return res
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``h3d-point`` / ``python -m h3d_fenicsx.point.drivers``.
 
@@ -1345,4 +1421,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the imported module's main (not this __main__ copy), so that its exception
+    # classes are the ones the rest of the package raises.
+    from h3d_fenicsx.point import drivers as _drivers
+
+    sys.exit(_drivers.main())

@@ -212,8 +212,9 @@ def run_programme(material: Material, stages: Sequence[Stage], axis: str = "x1",
                 _triaxial(drv, rec, stage, a, opt, origin, k)
         except DriverError as exc:
             stage_of_row += [k] * (len(rec.rows) - len(stage_of_row))
-            if not opt.stop_on_failure:
-                raise DriverError(f"stage {k} ({stage.type}): {exc}") from None
+            if not opt.stop_on_failure:  # a run that fails stays a ConvergenceError
+                kind = ConvergenceError if isinstance(exc, ConvergenceError) else DriverError
+                raise kind(f"stage {k} ({stage.type}): {exc}") from None
             rec.meta["failed"] = f"stage {k} ({stage.type}): {exc}"
             break
         stage_of_row += [k] * (len(rec.rows) - len(stage_of_row))
@@ -296,7 +297,7 @@ def _triaxial(drv: PointDriver, rec: _Recorder, stage: Stage, a: int, opt: Drive
             rec.add(infos)
             q_best = max(q_best, q) if sign > 0 else min(q_best, q)
             if sign * (q_best - q) > 0.05 * abs(q_best - q0):  # past a peak, not there
-                raise DriverError(
+                raise ConvergenceError(
                     f"q = {stage.q!r} Pa is not reached: the deviator peaked at "
                     f"{q_best:.6g} Pa and is falling (axial strain {eps_now:.4g})")
             continue
@@ -306,9 +307,9 @@ def _triaxial(drv: PointDriver, rec: _Recorder, stage: Stage, a: int, opt: Drive
             infos = drv.step(deviator_control(a, stage.q, opt, confining if drained else None,
                                               key=f"{key}:target"))
         except ConvergenceError as exc:
-            raise DriverError(f"could not land on q = {stage.q!r} Pa: {exc}") from None
+            raise ConvergenceError(f"could not land on q = {stage.q!r} Pa: {exc}") from None
         rec.add(infos)
         return
     target = f"q = {stage.q!r} Pa" if stage.q is not None else f"eps_a = {stage.eps_a!r}"
-    raise DriverError(f"{target} is not reached in max_steps = {stage.max_steps} increments of "
-                      f"d_eps = {stage.d_eps!r}")
+    raise ConvergenceError(f"{target} is not reached in max_steps = {stage.max_steps} "
+                           f"increments of d_eps = {stage.d_eps!r}")
