@@ -3,7 +3,8 @@
 Run it (any Python with NumPy, Numba and matplotlib; a few minutes)::
 
     python demos/cyclic_undrained.py                  # writes demos/report/cyclic_undrained.*
-    python demos/cyclic_undrained.py --cycles 40 --q-min -20e3 --q-max 20e3 --out /tmp/cyc
+    python demos/cyclic_undrained.py --q-max 100e3 --name cyclic_undrained_100kPa
+    python demos/cyclic_undrained.py --q-min=-30e3 --q-max 30e3 --name cyclic_undrained_two_way
 
 From top to bottom:
 
@@ -15,10 +16,10 @@ From top to bottom:
    exactly on its q limit, for ``--cycles`` cycles, or until the mean stress falls
    below 10 % of p0 (counted as liquefied) or a branch cannot reach its limit any more
    (the specimen can no longer carry it);
-3. it writes ``cyclic_undrained.csv`` (one row per step, as the drivers' CSV, with
-   the stage and cycle number), ``cyclic_undrained.png`` (q against eps_a, the q-p
-   path, p and the axial strain amplitude against the cycle number) and prints, per
-   cycle, the mean stress at its end and the axial strain range.
+3. it writes ``NAME.csv`` (``--name``, default ``cyclic_undrained``; one row per
+   step with the cycle number, eps_a, q, p, e and the buckled fraction) and ``NAME.png``
+   (q against eps_a, the q-p path, p and the axial strain range against the cycle
+   number), and prints, per cycle, the mean stress at its end and the strain range.
 
 Signs as in the laboratory: compression positive, stresses in Pa (kPa in the plots).
 """
@@ -41,11 +42,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--p0", type=float, default=100e3, help="confining pressure (Pa)")
-    ap.add_argument("--q-max", type=float, default=60e3, help="upper deviator limit (Pa)")
+    ap.add_argument("--q-max", type=float, default=80e3, help="upper deviator limit (Pa)")
     ap.add_argument("--q-min", type=float, default=0.0, help="lower deviator limit (Pa)")
     ap.add_argument("--cycles", type=int, default=20, help="number of cycles")
     ap.add_argument("--d-eps", type=float, default=5e-5, help="axial strain increment")
     ap.add_argument("--out", type=Path, default=HERE / "report", help="output folder")
+    ap.add_argument("--name", default="cyclic_undrained", help="output file name stem")
     args = ap.parse_args(argv)
     for name in ("p0", "d_eps"):
         v = getattr(args, name)
@@ -100,7 +102,7 @@ def main(argv=None) -> int:
         cols["buckled_fraction"] += list(res.quantities["buckled_fraction"])
     args.out.mkdir(parents=True, exist_ok=True)
     data = np.column_stack([np.asarray(v, float) for v in cols.values()])
-    np.savetxt(args.out / "cyclic_undrained.csv", data, delimiter=",", header=",".join(cols),
+    np.savetxt(args.out / f"{args.name}.csv", data, delimiter=",", header=",".join(cols),
                comments="", fmt="%.10g")
 
     import matplotlib
@@ -118,16 +120,20 @@ def main(argv=None) -> int:
     ax[2].plot(c, [x[1] / 1e3 for x in ends], "o-", label="p at the end of the cycle (kPa)")
     ax2 = ax[2].twinx()
     ax2.plot(c, [100 * x[2] for x in ends], "s--", color="C1", label="axial strain range (%)")
-    ax[2].set(xlabel="cycle", ylabel="p (kPa)", title="accumulation")
+    ax[2].set(xlabel="cycle", ylabel="p (kPa)", title="accumulation",
+              ylim=(0.0, 1.05 * args.p0 / 1e3))
     ax2.set_ylabel("axial strain range (%)")
+    ax2.set_ylim(0.0, 1.1 * max(100 * x[2] for x in ends))
+    ax[2].legend(loc="lower left", fontsize=8)
+    ax2.legend(loc="lower right", fontsize=8)
     for a in ax:
         a.grid(alpha=0.3)
     fig.suptitle(f"3D-H, undrained cycles q = {args.q_min / 1e3:g} to {args.q_max / 1e3:g} kPa, "
                  f"p0 = {args.p0 / 1e3:g} kPa" + (f"\n[{reason}]" if reason else ""),
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(args.out / "cyclic_undrained.png", dpi=110)
-    print(f"wrote {args.out / 'cyclic_undrained.csv'} and {args.out / 'cyclic_undrained.png'}")
+    fig.savefig(args.out / f"{args.name}.png", dpi=110)
+    print(f"wrote {args.out / (args.name + '.csv')} and {args.out / (args.name + '.png')}")
     return 0
 
 

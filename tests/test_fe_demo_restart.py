@@ -83,6 +83,23 @@ def test_sigterm_stops_at_a_committed_step_and_the_restart_continues_exactly(ref
     _same_history(reference[1], tmp_path)
 
 
+def test_sigusr1_to_mpirun_stops_both_ranks_and_the_restart_continues_exactly(reference,
+                                                                               tmp_path):
+    proc = subprocess.Popen(_command(tmp_path, ranks=2), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if (tmp_path / "history.csv").is_file() and len(_history(tmp_path)) >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGUSR1)  # mpirun forwards it to the ranks
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode != 0 and "on SIGUSR1" in out, out + err
+    r = _run(tmp_path, "--restart", str(tmp_path), ranks=2)
+    assert r.returncode == 0, r.stdout + r.stderr
+    _same_history(reference[2], tmp_path)
+
+
 def test_test_hook_on_two_ranks(reference, tmp_path):
     r = _run(tmp_path, ranks=2, env={"H3D_TEST_INTERRUPT_AT_STEP": "5"})
     assert r.returncode != 0 and "stopped after step 5" in r.stdout, r.stdout + r.stderr
@@ -134,4 +151,4 @@ def test_truncated_or_missing_checkpoint_exits_2(reference, tmp_path):
     r = _run(tmp_path / "run", "--restart", str(tmp_path / "run"))
     assert r.returncode == 2 and "truncated" in r.stdout.strip().splitlines()[-1], r.stdout
     r = _run(tmp_path / "none", "--restart", str(tmp_path / "none"))
-    assert r.returncode == 2 and "does not exist" in r.stdout.strip().splitlines()[-1]
+    assert r.returncode == 2 and "holds no complete checkpoint" in r.stdout.strip().splitlines()[-1]

@@ -76,19 +76,15 @@ class FieldWriter:
         path: The ``.xdmf`` file (the data go into the ``.h5`` beside it).
         operator: The material operator whose committed state is written.
         u: Displacement.
-        append: Add to the file of a run being continued (if it exists) instead of
-            starting a new one.
     """
 
-    def __init__(self, path: Path, operator, u: fem.Function, append: bool = False):
+    def __init__(self, path: Path, operator, u: fem.Function):
         mesh = operator.mesh
         self.operator = operator
         self.u = u
         self.path = Path(path)
-        append = append and mesh.comm.bcast(self.path.is_file(), root=0)
-        self.xdmf = XDMFFile(mesh.comm, str(self.path), "a" if append else "w")
-        if not append:  # a continued run adds its time steps to the fields written so far
-            self.xdmf.write_mesh(mesh)
+        self.xdmf = XDMFFile(mesh.comm, str(self.path), "w")
+        self.xdmf.write_mesh(mesh)
         p1 = fem.functionspace(mesh, ("Lagrange", 1, (3,)))
         self.u_out = fem.Function(p1, name="displacement")
         self.dg0_tensor = fem.functionspace(mesh, ("DG", 0, (3, 3)))

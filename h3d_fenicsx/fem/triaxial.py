@@ -283,12 +283,14 @@ class RunInterrupted(RuntimeError):
 
 
 class _StopRequest:
-    """SIGINT and SIGTERM ask the run to stop at the next committed step.
+    """SIGINT, SIGTERM and SIGUSR1 ask the run to stop at the next committed step.
 
-    A second signal of the same kind stops at once (the default behaviour).
+    SIGUSR1 is there for ``mpirun``: Open MPI's ``mpirun`` forwards SIGUSR1 (and SIGUSR2)
+    to the ranks, while on SIGINT/SIGTERM it kills them. A second signal of the same
+    kind stops at once (the default behaviour).
     """
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
 
     def __init__(self):
         self.requested = None
@@ -449,10 +451,18 @@ def run_triaxial(
         log(f"continuing from the checkpoint of step {meta['step']} in {folder} "
             f"(axial strain {100 * rows[-1]['eps_a']:.4g} %)")
     history = HistoryWriter(out / "history.csv", columns, comm, rows=rows)
-    fields = (FieldWriter(out / "fields.xdmf", op, spec.u, append=meta is not None)
-              if write_fields else None)
-    if fields is not None and meta is None:
-        fields.write(0.0)
+    # A continued run writes its fields into a file of its own (the file of a run that
+    # was killed may be left unreadable for appending): fields_restart1.xdmf, ...
+    name = "fields.xdmf"
+    if meta is not None:
+        n = 1
+        while comm.bcast((out / f"fields_restart{n}.xdmf").exists() if comm.rank == 0
+                         else None, root=0):
+            n += 1
+        name = f"fields_restart{n}.xdmf"
+    fields = FieldWriter(out / name, op, spec.u) if write_fields else None
+    if fields is not None:
+        fields.write(0.0 if meta is None else rows[-1]["eps_a"])
 
     def record(step) -> dict:
         r = spec.response()
