@@ -57,16 +57,9 @@ def plot_triaxial(path, curves: Sequence[Mapping[str, np.ndarray]],
     ax[1, 0].set(xlabel="p (kPa)", ylabel="q (kPa)")
     ax[1, 1].set(xlabel="axial strain (%)", ylabel="void ratio e")
     ax[1, 2].set(xlabel="p (kPa)", ylabel="void ratio e")
-    for a in ax.flat:
-        a.grid(True, alpha=0.3)
     if any(lab is not None for lab in labels):
         ax[0, 0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax.flat, path, title)
 
 
 def plot_cycles(path, eps_a: np.ndarray, q: np.ndarray, p: np.ndarray, eps_v: np.ndarray,
@@ -102,8 +95,15 @@ def plot_cycles(path, eps_a: np.ndarray, q: np.ndarray, p: np.ndarray, eps_v: np
         ax[2].plot(numbers, p[last] / 1e3, "o-")
         ax[2].set(ylabel="p (kPa)")
     ax[2].set(xlabel="cycle", title="at the end of each cycle")
-    for a in ax:
-        a.grid(alpha=0.3)
+    return _finish(fig, ax, path, title)
+
+
+def _finish(fig, axes, path: Path, title: str | None) -> Path:
+    """Grid, title, save (PNG, 110 dpi) and close."""
+    import matplotlib.pyplot as plt
+
+    for a in axes:
+        a.grid(True, alpha=0.3)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
