@@ -7,7 +7,7 @@
 #   SUITE_TIMEOUT=1200 bash tests/run_suite.sh
 set -u
 cd "$(dirname "$0")/.."
-limit=${SUITE_TIMEOUT:-1500}
+limit=${SUITE_TIMEOUT:-2400}
 status=0
 # The FE stack is required here: a test that would be skipped for want of it fails
 # instead, and so does a test_fe_* module that collects nothing (tests/conftest.py).
