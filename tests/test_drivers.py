@@ -130,7 +130,24 @@ def test_cli_bad_input_names_the_value(tmp_path):
     assert "p0 = -5.0" in proc.stderr
 
 
+def test_cli_without_matplotlib_asks_for_it_or_no_png(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    args = ["oedometric", "--material", "elastic", "--eps-max", "0.001", "--d-eps", "1e-4",
+            "--out", str(tmp_path / "oed")]
+    assert dr.main(args) == 2
+    assert "--no-png" in capsys.readouterr().err.splitlines()[-1]
+    assert not (tmp_path / "oed.csv").exists()  # refused before the run
+    assert dr.main([*args, "--no-png"]) == 0
+
+
 def test_cli_writes_png(tmp_path):
+    from conftest import require
+
+    require("matplotlib")
     out = tmp_path / "oed"
     assert dr.main(["oedometric", "--material", "elastic", "--eps-max", "0.001",
                     "--d-eps", "1e-4", "--out", str(out)]) == 0

@@ -1290,6 +1290,12 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
         raise DriverError(f"out = {out!r} is not allowed: it must end in a file name prefix")
     csv_path = prefix.with_name(prefix.name + ".csv")
     png_path = None if args.no_png else prefix.with_name(prefix.name + ".png")
+    if png_path is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise DriverError("the PNG needs matplotlib, which is not installed: install it "
+                              "(pip install matplotlib) or pass --no-png")
     check_writable_folder(prefix.parent, f"out = {out!r}")
     for path in (csv_path, png_path):
         if path is not None and path.is_dir():
