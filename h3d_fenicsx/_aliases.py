@@ -27,6 +27,7 @@ ALIASES = {
     "h3d_fenicsx.kernel_numpy": "h3d_fenicsx.law.kernel_numpy",
     "h3d_fenicsx.h3d": "h3d_fenicsx.law.h3d",
     "h3d_fenicsx.drivers": "h3d_fenicsx.point.drivers",
+    "h3d_fenicsx.calibrate": "h3d_fenicsx.point.calibrate",
     "h3d_fenicsx.operator": "h3d_fenicsx.fem.operator",
     "h3d_fenicsx.solver": "h3d_fenicsx.fem.solver",
     "h3d_fenicsx.triaxial": "h3d_fenicsx.fem.triaxial",

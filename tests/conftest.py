@@ -82,8 +82,7 @@ def pytest_collection_modifyitems(config, items):
         empty = sorted(p.name for p in Path(__file__).parent.glob("test_fe_*.py")
                        if p.name not in collected)
         whole_suite = all(Path(a).resolve() == Path(__file__).parent for a in config.args)
-        selected_fe = config.getoption("-m", "") in ("", "not serial")
-        if empty and whole_suite and selected_fe and not config.getoption("keyword"):
+        if empty and whole_suite and not config.getoption("keyword"):
             raise pytest.UsageError(f"H3D_REQUIRE_FEM=1 but no test collected from {empty}")
 
 

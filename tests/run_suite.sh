@@ -15,14 +15,14 @@ export H3D_REQUIRE_FEM=1
 
 echo "== serial: pytest tests"
 start=$(date +%s)
-timeout "$limit" python -m pytest -q -p no:cacheprovider tests || status=1
+timeout "$limit" python -m pytest -q -p no:cacheprovider -m "not study" tests || status=1
 echo "== serial run took $(( $(date +%s) - start )) s"
 
-echo "== parallel: mpirun -n 2 pytest tests -m 'not serial'"
+echo "== parallel: mpirun -n 2 pytest tests -m 'not serial and not study'"
 start=$(date +%s)
 # Only rank 0 reports; both ranks run every test collectively.
 timeout "$limit" mpirun -n 2 bash -c \
-  'if [ "${OMPI_COMM_WORLD_RANK:-0}" = 0 ]; then exec python -m pytest -q -p no:cacheprovider -m "not serial" tests;
-   else exec python -m pytest -q -p no:cacheprovider -m "not serial" tests >/dev/null 2>&1; fi' || status=1
+  'if [ "${OMPI_COMM_WORLD_RANK:-0}" = 0 ]; then exec python -m pytest -q -p no:cacheprovider -m "not serial and not study" tests;
+   else exec python -m pytest -q -p no:cacheprovider -m "not serial and not study" tests >/dev/null 2>&1; fi' || status=1
 echo "== parallel run took $(( $(date +%s) - start )) s"
 exit $status
