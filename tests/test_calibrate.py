@@ -355,8 +355,9 @@ def test_fit_parameters_scaling_and_checks():
 def test_fitted_toml_is_a_full_parameter_file(tmp_path):
     # written by the round trip too; here directly from a minimal result
     base = default_parameters()
-    text = (Path(__file__).resolve().parent.parent / "h3d_fenicsx" / "data"
-            / "default.toml").read_text()
+    from h3d_fenicsx.law.parameters import default_parameters_path
+
+    text = default_parameters_path().read_text()  # the installed file (the image has no source)
     keys = {k for k in tomllib.loads(text)}
     fit = cal.make_fit_parameters(["phi_g"], {}, base)
     res = cal.CalibrationResult(
