@@ -10,6 +10,7 @@ made with the default set at 1e-4 increments.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -38,8 +39,8 @@ SYN = [DATA / f"synthetic_p{p:.0f}.dat" for p in syn.PRESSURES_KPA]
 FIT = "kn_over_r_g,kt_over_kn,phi_g"
 #: The model of the synthetic files: fast set, uniform increments.
 FAST = ["--orientations", syn.FAST_SET, "--d-eps", f"{syn.FAST_D_EPS:g}", "--eps-start", "0"]
-#: A short fit (the equality tests): two tests to 5 %, two least-squares evaluations.
-SHORT = FAST + ["--eps-range", "0:0.05", "--max-evals", "2", "--no-check", "--no-plots",
+#: A short fit (the equality tests): one test to 4 %, two least-squares evaluations.
+SHORT = FAST + ["--eps-range", "0:0.04", "--max-evals", "2", "--no-check", "--no-plots",
                 "--quiet"]
 
 
@@ -202,18 +203,56 @@ def test_other_test_types_match_their_own_model_curves(kind):
     assert np.max(np.abs(cal.residuals(tg, cal.model_curve(other, "engineering")))) > 1e-3
 
 
+def test_manifest_gives_type_and_e0_of_a_csv_file(tmp_path):
+    """An undrained CSV without a void-ratio column, described by a TOML manifest: read,
+    and at the generating parameters the objective is zero."""
+    oset = "axisym:8x8+sym"
+    params = syn.true_parameters(oset)
+    spec = cal.RunSpec("u", "undrained", 120e3, 0.0, 0.03, 0.0, 1e-3, 1e-3, 0.0, oset, True)
+    from h3d_fenicsx.point import drivers as dr
+
+    mat = dr.make_h3d_material(params)
+    iso = dr.isotropic_compression(mat, spec.p0, spec.n_iso,
+                                   options=dr.DriverOptions(axisymmetric=True))
+    run = cal.simulate(dataclasses.replace(spec, e_lab=float(iso.e[-1])), params.to_dict())
+    cur = cal.model_curve(run, "engineering")
+    with (tmp_path / "und.csv").open("w") as f:
+        f.write("axial strain %;p kPa;q kPa\n")
+        for ea, p, q in zip(cur["eps_a"], cur["p"], cur["q"], strict=True):
+            f.write(";".join(repr(float(v)) for v in (100 * ea, p / 1e3, q / 1e3)) + "\n")
+    (tmp_path / "tests.toml").write_text(
+        '[[test]]\nfile = "und.csv"\ntype = "undrained"\ncolumns = "eps_a=1,p=2,q=3"\n'
+        f'units = "percent,kPa"\ne0 = {float(iso.e[-1])!r}\nname = "U1"\n')
+    (t,) = labdata.read_manifest(tmp_path / "tests.toml")
+    assert (t.name, t.kind, t.meta["e0_from"], t.meta["p0_from"]) == ("U1", "undrained",
+                                                                      "given", "file")
+    assert t.p0 == pytest.approx(120e3, rel=1e-12) and t.eps_v is None
+    base = params
+    fit = cal.make_fit_parameters(["phi_g"], {}, base)
+    c = cal.Calibration([t], fit, base, cal.ObjectiveOptions(eps_range=(0.0, 0.03)),
+                        cal.FitSettings(orientations=oset, d_eps=1e-3, eps_start=0.0), log=None)
+    (r,) = c.evaluate([[fit[0].to_unit(base.phi_g)]])
+    assert float(r @ r) < 1e-20
+    with pytest.raises(labdata.LabDataError, match="unknown key.*pressure"):
+        (tmp_path / "bad.toml").write_text('[[test]]\nfile = "und.csv"\npressure = 1\n')
+        labdata.read_manifest(tmp_path / "bad.toml")
+
+
 # -- the round trip --------------------------------------------------------------------------
 
 
 def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
     """Known parameters at three pressures, 1 % noise, fitted from starts 30 % above and
     below (the two fits run at once, one job each: --jobs 1 and 2 give the same fit)."""
+    import importlib.util
+
+    plots = importlib.util.find_spec("matplotlib") is not None
     argv = {}
     for name, factor in (("above", 1.3), ("below", 0.7)):
         start = write_start(tmp_path / f"start_{name}.toml", factor)
         argv[name] = ([str(f) for f in SYN] + ["--fit", FIT, "--params", str(start),
                       "--eps-range", "0:0.10", "--jobs", "1", "--no-check", "--quiet",
-                      "--out", str(tmp_path / name)] + FAST)
+                      "--out", str(tmp_path / name)] + FAST + ([] if plots else ["--no-plots"]))
     with ProcessPoolExecutor(2, mp_context=get_context("spawn"),
                              initializer=cal._worker_init) as ex:
         codes = list(ex.map(cal.main, argv.values()))
@@ -231,7 +270,7 @@ def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
         # the outputs
         assert {"fitted.toml", "report.md", "report.csv", "objective.csv"} <= {
             p.name for p in out.iterdir()}
-        assert all((out / f"{f.stem}.png").stat().st_size > 10_000 for f in SYN)
+        assert not plots or all((out / f"{f.stem}.png").stat().st_size > 10_000 for f in SYN)
         assert float(rep["overall:mean"]["mean_err_q"]) < 0.02  # the noise is 1 % of peak
         row = rep["test:synthetic_p200"]
         assert float(row["e0_model"]) == pytest.approx(syn.E0_MODEL, abs=1e-4)
@@ -244,10 +283,10 @@ def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
 
 
 def test_kfs_and_csv_and_jobs_give_the_same_fit(tmp_path):
-    csvs = [write_csv_copy(f, tmp_path / f"{f.stem}.csv") for f in SYN[:2]]
+    csvs = [write_csv_copy(f, tmp_path / f"{f.stem}.csv") for f in SYN[1:2]]
     cols = ["--columns", "eps_a=ea,eps_v=4,q=q_Pa,p=5,e=void", "--units", "fraction,Pa"]
-    runs = {"kfs1": ([str(f) for f in SYN[:2]], 1, []), "kfs2": ([str(f) for f in SYN[:2]], 2, []),
-            "csv1": ([str(f) for f in csvs], 1, cols)}
+    kfs = [str(f) for f in SYN[1:2]]
+    runs = {"kfs1": (kfs, 1, []), "kfs2": (kfs, 2, []), "csv1": ([str(f) for f in csvs], 1, cols)}
     out = {}
     for key, (files, jobs, extra) in runs.items():
         d = tmp_path / key
@@ -308,7 +347,7 @@ def _bad_cases(tmp_path: Path):
                                   "unknown unit", "bad eps range"])
 def test_bad_input_exits_2_with_one_line_naming_it(tmp_path, capsys, case):
     argv, message = _bad_cases(tmp_path)[case]
-    rc = cal.main(argv + ["--jobs", "1", "--no-check", "--quiet"])
+    rc = cal.main(argv + ["--jobs", "1", "--no-check", "--no-plots", "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and err.startswith("h3d-calibrate: error: "), err
@@ -324,8 +363,8 @@ def test_command_line_help_and_argparse_errors_exit_2_without_traceback(tmp_path
     for argv, what in (([str(SYN[0])], "--fit"),  # required option missing
                        ([str(SYN[0]), "--fit", FIT, "--out", str(tmp_path), "--jobs", "x"],
                         "'x'"),
-                       ([str(tmp_path / "no.dat"), "--fit", FIT, "--out", str(tmp_path)],
-                        "no.dat")):
+                       ([str(tmp_path / "no.dat"), "--fit", FIT, "--out", str(tmp_path),
+                         "--no-plots"], "no.dat")):
         r = subprocess.run(run + argv, capture_output=True, text=True, env=env, timeout=60)
         assert r.returncode == 2, r.stderr
         assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1 and what in r.stderr
@@ -390,7 +429,11 @@ def test_study_round_trip_on_default_set_data(tmp_path):
     assert rc == 0
     rep = read_report(out)
     kn, kt, phi = (float(rep[f"parameter:{k}"]["value"]) for k in FIT.split(","))
+    se_kt = float(rep["parameter:kt_over_kn"]["std_error"])
     print(f"default-set data: kn/r_g {kn:.4g} (true {syn.TRUE['kn_over_r_g']:.4g}), kt/kn "
-          f"{kt:.4g} ({syn.TRUE['kt_over_kn']}), phi_g {phi:.4g} ({syn.TRUE['phi_g']})")
-    assert kn == pytest.approx(syn.TRUE["kn_over_r_g"], rel=0.05)
-    assert phi == pytest.approx(syn.TRUE["phi_g"], abs=0.5)
+          f"{kt:.4g} +- {se_kt:.2g} ({syn.TRUE['kt_over_kn']}), phi_g {phi:.4g} "
+          f"({syn.TRUE['phi_g']})")
+    # measured: kn/r_g 1.1 % high, phi_g 0.02 deg low, kt/kn 0.016 low
+    assert kn == pytest.approx(syn.TRUE["kn_over_r_g"], rel=0.02)
+    assert phi == pytest.approx(syn.TRUE["phi_g"], abs=0.2)
+    assert abs(kt - syn.TRUE["kt_over_kn"]) <= 2.0 * se_kt

@@ -17,8 +17,9 @@ The model and the laboratory are put on the same footing as follows.
 * **Void ratio.** The laboratory ``e0`` is the void ratio at the start of shearing,
   after consolidation. The model starts stress-free at its own ``e0`` (eq. 20 fixes
   alpha0) and is compressed isotropically to the test's ``p0``; its ``e0`` is found by a
-  scalar root find (:func:`scipy.optimize.brentq`) so that the void ratio *after* that
-  compression equals the laboratory one. A laboratory ``e0`` whose model preimage lies
+  scalar root find (:func:`model_e0`: secant steps, bracketed by
+  :func:`scipy.optimize.brentq` if they stall) so that the void ratio *after* that
+  compression equals the laboratory one to 1e-10. A laboratory ``e0`` whose model preimage lies
   outside the domain of eq. (20), [0.40509, 1.08946], is an input error at the starting
   parameters; during the fit such a trial is run from the end of the domain and flagged.
 * **Strain measure.** The kernel integrates increments applied to the current
@@ -46,13 +47,22 @@ The model and the laboratory are put on the same footing as follows.
   RMS error, a fraction of the peak for q).
 
 The optimiser is :func:`scipy.optimize.least_squares` (trust-region reflective, with
-bounds) in unit-scaled variables (log10 for the stiffnesses), with a forward-difference
-Jacobian whose columns are computed in parallel; ``--global`` runs
+bounds) in unit-scaled variables ``u`` in [0, 1] (log10 for the stiffnesses), with a
+central-difference Jacobian at steps of 1 % of the range, all of whose runs are made in
+one parallel batch: the law's response changes in small jumps with the parameters
+(buckling events moving between load steps), so the objective has a jitter that much
+smaller steps would mistake for slopes. ``--global`` runs
 :func:`scipy.optimize.differential_evolution` (fixed seed) first and starts the local
-fit from its best point. Model runs use the axisymmetric fast path (``axisym:`` sets,
-:class:`~h3d_fenicsx.point.drivers.DriverOptions` ``axisymmetric=True``, loading along
-x1) in worker processes with one Numba thread each; every run is deterministic and the
-residuals are assembled in a fixed order, so the result does not depend on ``--jobs``.
+fit from its best point. The standard errors come from the Jacobian at the optimum and
+include that jitter (:func:`standard_errors`).
+
+Model runs use the axisymmetric fast path (``axisym:`` sets,
+:class:`~h3d_fenicsx.point.drivers.DriverOptions` ``axisymmetric=True``, loading along x1;
+default ``axisym:48x48+sym``, axial increments of 2e-4 up to 2 % and 1e-3 beyond, chosen
+by ``demos/calibrate_kfs.py --study``: q within about 3 % of the peak (RMS) of the
+default set at 1e-4 increments, eps_v within 0.13 %) in worker processes with one Numba
+thread each; every run is deterministic and the residuals are assembled in a fixed order,
+so the result does not depend on ``--jobs``.
 At the optimum the tests are run again with the package's default orientation set
 (``default`` = ``turned:40x40x40+sym``, general path, along x1) and the difference is
 reported.
@@ -952,11 +962,6 @@ class Calibration:
         self.log = log
         self.targets = [prepare_target(t, self.options) for t in self.tests]
         self.specs = [run_spec(tg, self.options, self.settings) for tg in self.targets]
-        if self.settings.orientations.startswith("axisym"):
-            bad = [t.kind for t in self.tests if t.kind not in TEST_KINDS_AXISYMMETRIC]
-            if bad:
-                raise CalibrationError(f"orientation set {self.settings.orientations!r} is valid "
-                                       f"only for loading axisymmetric about x1 ({bad[0]} tests)")
         self._cache: dict[tuple[float, ...], tuple[np.ndarray, list[dict]]] = {}
         self.history: list[HistoryRow] = []
         self._best = math.inf
@@ -967,7 +972,7 @@ class Calibration:
         self._stage_t0 = time.perf_counter()
         self.runner: ModelRunner | None = None
         self.n_tests = len(self.tests)
-        self.model_seconds = 0.0  # sum of the runs' own times (the work, whatever the load)
+        self.model_seconds = 0.0  # sum of the runs' own wall times
 
     # -- parameter vectors --------------------------------------------------------------
     def values_of(self, u: Sequence[float]) -> tuple[float, ...]:
@@ -1166,7 +1171,7 @@ class Calibration:
                 tests=self.tests, targets=self.targets, fit=self.fit, base=self.base,
                 fitted=fitted, values=values, start_objective=f_start, objective=f_best,
                 std_errors=se, std_errors_stat=se_stat, roughness=rough,
-                s2=float(np.dot(r_best, r_best)) / max(len(r_best) - len(self.fit), 1),
+                s2=residual_variance(r_best, jac),
                 identifiable=ident,
                 runs=runs, curves=curves, errors=errors,
                 start_errors=start_errors, history=self.history, settings=st,
@@ -1210,10 +1215,6 @@ class Calibration:
             np.mean([result.errors[i]["objective"] for i in idx]))
 
 
-#: Test types the axisymmetric fast path can run (all of them load axisymmetrically).
-TEST_KINDS_AXISYMMETRIC = ("drained", "undrained", "oedometric", "isotropic")
-
-
 def _spread(n: int, total: int) -> list[int]:
     """``n`` indices spread over ``range(total)`` (all if n >= total)."""
     if n >= total:
@@ -1223,19 +1224,27 @@ def _spread(n: int, total: int) -> list[int]:
     return sorted({int(round(k * (total - 1) / max(n - 1, 1))) for k in range(n)})
 
 
+def residual_variance(r: np.ndarray, jac: np.ndarray) -> float:
+    """``sum r^2 / (m - n)``, m the residuals of non-zero weight, n the parameters."""
+    m = int(np.count_nonzero((r != 0.0) | np.any(jac != 0.0, axis=1)))
+    return float(np.dot(r, r)) / max(m - jac.shape[1], 1)
+
+
 def standard_errors(jac: np.ndarray, r: np.ndarray, fit: Sequence[FitParameter],
                     values: Sequence[float], roughness: float = 0.0):
     """Standard errors of the fitted parameters from the Jacobian at the optimum.
 
     Statistical part: ``cov_u = s^2 (J^T J)^-1`` with ``s^2 = sum r^2 / (m - n)`` (m
-    residuals, n parameters): the parameter changes that raise the objective by about
-    ``s^2``. The law's response changes in small jumps with the parameters (buckling
-    events), so the objective has a jitter ``roughness`` (:meth:`Calibration.roughness`)
-    within which the optimum cannot be located; the reported standard error includes it:
-    ``cov_u = (s^2 + roughness) (J^T J)^-1``. Mapped to the parameters by ``dx/du``.
+    residuals of non-zero weight, n parameters): the parameter changes that raise the
+    objective by about ``s^2``. The law's response changes in small jumps with the
+    parameters (buckling events), so the objective has a jitter ``roughness``
+    (:meth:`Calibration.roughness`) within which the optimum cannot be located; the
+    reported standard error includes it: ``cov_u = (s^2 + roughness) (J^T J)^-1``. Mapped
+    to the parameters by ``dx/du``.
 
     A parameter is flagged ``not identifiable`` when its Jacobian column is zero, ``at
-    bound`` when it sits on a bound (its error is then not meaningful), ``weakly
+    bound`` when it is within 0.2 % of the range from a bound (its error is then not
+    meaningful), ``weakly
     identifiable`` when its standard error exceeds a quarter of its value or a tenth of
     its bound range.
 
@@ -1243,7 +1252,7 @@ def standard_errors(jac: np.ndarray, r: np.ndarray, fit: Sequence[FitParameter],
         ``(std_errors, statistical std_errors, status per parameter, warnings)``.
     """
     m, n = jac.shape
-    s2 = float(np.dot(r, r)) / max(m - n, 1)
+    s2 = residual_variance(r, jac)
     jtj = jac.T @ jac
     status, warns = [], []
     inv = np.linalg.pinv(jtj, rcond=1e-12)
@@ -1260,7 +1269,7 @@ def standard_errors(jac: np.ndarray, r: np.ndarray, fit: Sequence[FitParameter],
             status.append("not identifiable")
             warns.append(f"{p.name} is not identifiable: the objective does not change with it "
                          "at the optimum (zero Jacobian column)")
-        elif u <= 1e-6 or u >= 1 - 1e-6:
+        elif u <= 2e-3 or u >= 1.0 - 2e-3:  # within 0.2 % of the range
             status.append("at bound")
             warns.append(f"{p.name} = {x:.6g} is at a bound ({p.lower:g}:{p.upper:g}): its "
                          "standard error is not meaningful; widen --bounds if allowed")
@@ -1483,8 +1492,8 @@ def write_report_md(result: CalibrationResult, path, command: str | None = None)
     L += ["", f"Full set (`fitted.toml`): kn = {fp.kn:.6g} N/m, r_g = {fp.r_g:g} m "
           f"(kn/r_g = {fp.kn_over_r_g:.6g} Pa), kt/kn = {fp.kt_over_kn:.6g}, phi_g = "
           f"{fp.phi_g:.6g} deg, localisation {fp.localisation}, buckling {fp.buckling}.",
-          "", "Standard errors: from the Jacobian J at the optimum (central differences, step "
-          f"{st.diff_step:g} of the unit-scaled range), (s^2 + R) (J^T J)^-1, with s^2 = "
+          "", f"Standard errors: from the Jacobian J at the optimum ({st.jacobian} differences, "
+          f"step {st.diff_step:g} of the unit-scaled range), (s^2 + R) (J^T J)^-1, with s^2 = "
           "sum r^2 / (m - n) the residual variance (the statistical part, which assumes "
           "independent residuals) and R the roughness of the objective (its jitter from "
           "buckling events moving between load steps as the parameters change, measured at "
@@ -1520,8 +1529,9 @@ def write_report_md(result: CalibrationResult, path, command: str | None = None)
     L += [f"Overall: mean error of q {_pc(ov.get('mean_err_q'), 1)} % of the peak (worst test "
           f"{_pc(ov.get('max_mean_err_q'), 1)} %), of eps_v {_pc(ov.get('mean_err_ev'), 2)} % "
           f"(worst {_pc(ov.get('max_mean_err_ev'), 2)} %); RMS over the curves: q "
-          f"{_pc(ov.get('rms_q'), 1)} % of the peak, eps_v {_pc(ov.get('rms_eps_v'), 1)} % of "
-          "its scale.", ""]
+          f"{_pc(ov.get('rms_q'), 1)} % of the peak"
+          + (f", eps_v {_pc(ov.get('rms_eps_v'), 1)} % of its scale." if math.isfinite(
+              ov.get("rms_eps_v", math.nan)) else " (eps_v not weighted)."), ""]
     s_ = ov.get("mean_err_q")
     st0 = overall_numbers(result, result.start_errors)
     L += [f"At the starting parameters: mean error of q {_pc(st0.get('mean_err_q'), 1)} %, of "
@@ -1547,8 +1557,9 @@ def write_report_md(result: CalibrationResult, path, command: str | None = None)
     tm = result.timings
     L += ["## Time", "", ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in tm.items()
                                    if k.endswith("_s")) + f" (wall, {st.jobs} job(s)); the model "
-          f"runs took {tm.get('model_runs_cpu', math.nan):.0f} s of CPU in all "
-          f"({result.n_evaluations} evaluations of {len(result.tests)} tests).", ""]
+          f"runs took {tm.get('model_runs_cpu', math.nan):.0f} s in all (the sum of their own "
+          f"wall times; {result.n_evaluations} evaluations of {len(result.tests)} tests, the "
+          "check not included).", ""]
     L += ["## Figures", ""] + [f"![{t.name}]({t.name}.png)" for t in result.tests] + [""]
     path = Path(path)
     path.write_text("\n".join(L))
@@ -1813,10 +1824,14 @@ def load_tests(args: argparse.Namespace) -> list[LabTest]:
             tests.append(labdata.read_test(f, fmt=args.format, kind=kind or "drained",
                                            columns=args.columns, units=args.units,
                                            p0=None if p0 is None else 1e3 * p0, e0=e0))
-    names = [t.name for t in tests]
+    # equal names (files of the same stem in different folders): number them, for the figures
+    total = {n: sum(t.name == n for t in tests) for n in {t.name for t in tests}}
+    seen: dict[str, int] = {}
     for t in tests:
-        if names.count(t.name) > 1:
-            t.name = f"{t.name}-{names[:tests.index(t) + 1].count(t.name)}"
+        if total[t.name] > 1:
+            base = t.name
+            seen[base] = seen.get(base, 0) + 1
+            t.name = f"{base}-{seen[base]}"
     return tests
 
 
@@ -1847,6 +1862,12 @@ def setup_from_args(args: argparse.Namespace, log=print) -> Calibration:
         if not (math.isfinite(v) and v > 0.0):
             raise CalibrationError(f"--{name} {v!r} is not allowed: it must be > 0")
     check_out_dir(args.out)
+    if not args.no_plots:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise CalibrationError("the figures need matplotlib, which does not import here: "
+                                   "install it or pass --no-plots") from None
     tests = load_tests(args)
     return Calibration(tests, fit, base, options, settings, log=log)
 

@@ -99,11 +99,6 @@ class LabTest:
                 return len(v)
         return 0
 
-    @property
-    def abscissa(self) -> np.ndarray:
-        """The loading variable: ``eps_a`` (triaxial tests) or ``p`` (oedometric, isotropic)."""
-        return self.eps_a if self.kind in ("drained", "undrained") else self.p
-
 
 # --------------------------------------------------------------------------------------
 # Parsing helpers
