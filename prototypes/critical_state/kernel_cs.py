@@ -310,7 +310,7 @@ def commit(slots, pt, e0, two_r, mech, p1, p2):
             slots[k, ST] = float(BUCKLED_A | BUCKLED_B)
             slots[k, G] = 0.0
             nb += 1
-            if mech == MECH_FABRIC:
+            if mech == MECH_FABRIC or mech == MECH_TURNOVER:
                 pt[POOL] += slots[k, W]
                 slots[k, W] = 0.0
     if mech == MECH_REFORM:
