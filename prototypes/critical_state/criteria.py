@@ -51,25 +51,34 @@ MECHANISMS = (
 )
 
 
+def running_median(x, n=11):
+    """Running median over n increments (1.1 % axial strain at 1e-3): removes the
+    one-step drops of q after event cascades, which shrink with finer orientation sets."""
+    h = n // 2
+    xp = np.pad(x, h, mode="edge")
+    return np.array([np.median(xp[i:i + n]) for i in range(len(x))])
+
+
 def window(r, lo=0.30, hi=0.40):
     m = (r["eps_a"] >= lo - 1e-9) & (r["eps_a"] <= hi + 1e-9)
     return m
 
 
-def evaluate(tag, law: Law, out: Path, with_undrained=True, plot=True):
+def evaluate(tag, law: Law, out: Path, with_undrained=True, plot=True, da=1e-3):
     runs = {}
     t0 = time.time()
     for p0 in P0S:
         for e0 in E0S:
-            runs[(p0, e0)] = drained(law, e0, p0)
+            runs[(p0, e0)] = drained(law, e0, p0, da=da)
     und = {}
     if with_undrained:
         for e0, p0 in UNDRAINED:
-            und[(p0, e0)] = undrained(law, e0, p0)
+            und[(p0, e0)] = undrained(law, e0, p0, da=da)
     wall = time.time() - t0
     rows = []
     stat_eta = []
     stat_e = []
+    stat_eta_med = []
     ends = []  # (e, p) end states
     for (p0, e0), r in runs.items():
         ok = (not r["failed"]) and r["eps_a"].size and r["eps_a"][-1] >= 0.40 - 1e-9
@@ -78,15 +87,18 @@ def evaluate(tag, law: Law, out: Path, with_undrained=True, plot=True):
         de = float(np.ptp(r["e"][m])) if ok and m.any() else math.nan
         deta = float(np.ptp(eta[m])) if ok and m.any() else math.nan
         stat_eta.append(deta)
+        stat_eta_med.append(float(np.ptp(running_median(eta)[m])) if ok and m.any() else math.nan)
         stat_e.append(de)
         if ok:
             ends.append((r["e"][-1], r["p"][-1]))
-        rows.append(dict(tag=tag, kind="drained", p0_kPa=p0 / 1e3, e0=e0, reached=float(r["eps_a"][-1]) if r["eps_a"].size else 0.0,
+        rows.append(dict(tag=tag, kind="drained", p0_kPa=p0 / 1e3, e0=e0,
+                         reached=float(r["eps_a"][-1]) if r["eps_a"].size else 0.0,
                          eta_end=float(eta[-1]) if ok else math.nan,
                          e_end=float(r["e"][-1]) if ok else math.nan,
                          p_end_kPa=float(r["p"][-1]) / 1e3 if ok else math.nan,
                          eta_max=float(eta.max()) if eta.size else math.nan,
-                         eps_a_at_peak=float(r["eps_a"][np.argmax(r["q"])]) if eta.size else math.nan,
+                         eps_a_at_peak=(float(r["eps_a"][np.argmax(r["q"])]) if eta.size
+                                        else math.nan),
                          eps_v_end=float(r["eps_v"][-1]) if ok else math.nan,
                          range_eta_30_40=deta, range_e_30_40=de, liquefied=""))
     for (p0, e0), r in und.items():
@@ -152,8 +164,11 @@ def evaluate(tag, law: Law, out: Path, with_undrained=True, plot=True):
         tag=tag, mech=law.mech, p1=law.p1, p2=law.p2, orientations=law.orientations,
         kn_over_r_g=law.kn_over_r_g, kt_over_kn=law.kt_over_kn, phi_g=law.phi_g,
         drained_failed=n_fail,
-        max_range_eta_30_40=nmax(stat_eta), max_range_e_30_40=nmax(stat_e),
-        n_stationary=int(sum(1 for a, b in zip(stat_eta, stat_e) if a <= 0.02 and b <= 0.005)),
+        max_range_eta_30_40=nmax(stat_eta), max_range_eta_30_40_median11=nmax(stat_eta_med),
+        max_range_e_30_40=nmax(stat_e),
+        n_stationary=int(sum(1 for a, b in zip(stat_eta, stat_e, strict=True)
+                             if a <= 0.02 and b <= 0.005)),
+        n_stationary_e=int(sum(1 for b in stat_e if b <= 0.005)),
         max_unique_de=nmax(du_e), max_unique_deta=nmax(du_eta),
         loose_ok=loose_ok, max_loose_peak=nmax(loose_peak),
         dense_ok=dense_ok, min_dense_drop=float(np.nanmin(dense_drop)) if dense_drop else math.nan,
@@ -184,7 +199,7 @@ def _plot(tag, law, runs, und, ends, line, out):
         lab = f"{p0 / 1e3:.0f} kPa, e0 {e0:.2f}"
         ax[0].plot(100 * r["eps_a"], r["q"] / r["p"], styles[e0], color=cols[p0], lw=1, label=lab)
         ax[1].plot(100 * r["eps_a"], r["e"], styles[e0], color=cols[p0], lw=1)
-    for (p0, e0), r in und.items():
+    for r in und.values():
         ax[2].plot(r["p"] / 1e3, r["e"], "-", color="grey", lw=0.8)
     for e, p in ends:
         ax[2].plot(p / 1e3, e, "ko", ms=4)
@@ -203,20 +218,23 @@ def _plot(tag, law, runs, und, ends, line, out):
     for a in ax[:2]:
         a.axvspan(30, 40, color="0.9")
     fig.suptitle(f"{tag}: mech={law.mech} p1={law.p1:g} p2={law.p2:g}, {law.orientations}, "
-                 f"kn/r_g={law.kn_over_r_g:.3g} Pa, kt/kn={law.kt_over_kn:.3g}, phi_g={law.phi_g:.4g}")
+                 f"kn/r_g={law.kn_over_r_g:.3g} Pa, kt/kn={law.kt_over_kn:.3g}, "
+                 f"phi_g={law.phi_g:.4g}")
     fig.tight_layout()
     fig.savefig(out / f"curves_{tag}.png", dpi=110)
     plt.close(fig)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--set", default="axisym:16x16+sym", help="orientation set")
     ap.add_argument("--out", default="prototypes/critical_state/results")
     ap.add_argument("--only", default="", help="comma-separated tags")
     ap.add_argument("--law", default="", help='JSON dict of Law overrides, e.g. {"phi_g": 30}')
     ap.add_argument("--mech", default="", help="one extra case: tag,mech,p1,p2")
     ap.add_argument("--csv", default="criteria.csv")
+    ap.add_argument("--da", type=float, default=1e-3, help="axial increment beyond 2 %%")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -231,7 +249,7 @@ def main(argv=None):
     summaries = []
     for tag, mech, p1, p2 in cases:
         law = Law(mech=mech, p1=p1, p2=p2, orientations=args.set, **over).build()
-        s = evaluate(tag, law, out)
+        s = evaluate(tag, law, out, da=args.da)
         summaries.append(s)
         print(json.dumps(s), flush=True)
     path = out / args.csv
@@ -241,7 +259,8 @@ def main(argv=None):
         if new:
             w.writeheader()
         for s in summaries:
-            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in s.items()})
+            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v)
+                        for k, v in s.items()})
 
 
 if __name__ == "__main__":

@@ -89,7 +89,7 @@ def objective(law, tests):
 
 def make_law(base: dict, names, x):
     kw = dict(base)
-    for n, v in zip(names, x):
+    for n, v in zip(names, x, strict=True):
         lo, hi = BOUNDS[n]
         v = math.exp(v) if n in LOG else v
         kw[n] = min(max(v, lo), hi)
@@ -102,9 +102,10 @@ def report(law, tests, out: Path, tag):
     for t in tests:
         eq, ee, r = errors(law, t)
         rows.append(dict(test=t["name"], p0_kPa=t["p0"] / 1e3, e0=t["e0"],
-                         **{f"q{int(100 * x)}": v for x, v in zip(EPS, eq)},
-                         **{f"ev{int(100 * x)}": v for x, v in zip(EPS, ee)},
-                         mean_q=float(np.nanmean(np.abs(eq))), mean_ev=float(np.nanmean(np.abs(ee)))))
+                         **{f"q{int(100 * x)}": v for x, v in zip(EPS, eq, strict=True)},
+                         **{f"ev{int(100 * x)}": v for x, v in zip(EPS, ee, strict=True)},
+                         mean_q=float(np.nanmean(np.abs(eq))),
+                         mean_ev=float(np.nanmean(np.abs(ee)))))
         curves.append((t, r))
     with open(out / f"lab_{tag}.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -146,7 +147,8 @@ def _plot(curves, path, title):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mech", default="turnover")
     ap.add_argument("--fit", default="kn_over_r_g,phi_g,p1")
     ap.add_argument("--start", default="{}", help="JSON dict of starting Law values")
@@ -181,7 +183,12 @@ def main(argv=None):
         simplex = [np.array(x0)]
         for i, n in enumerate(names):
             x = np.array(x0, dtype=float)
-            x[i] += 0.4 if n in LOG else 0.15 * (BOUNDS[n][1] - BOUNDS[n][0]) if n != "p1" else 0.5 * x0[i]
+            if n in LOG:
+                x[i] += 0.4
+            elif n == "p1":
+                x[i] += 0.5 * x0[i]
+            else:
+                x[i] += 0.15 * (BOUNDS[n][1] - BOUNDS[n][0])
             simplex.append(x)
         res = minimize(f, np.array(x0), method="Nelder-Mead",
                        options=dict(maxfev=args.maxfev, initial_simplex=np.array(simplex),
@@ -194,8 +201,8 @@ def main(argv=None):
     rows, mq, me = report(law, tests, out, tag)
     params = {n: getattr(law, n) for n in ("mech", "p1", "p2", "kn_over_r_g", "kt_over_kn",
                                            "phi_g", "orientations")}
-    (out / f"lab_{tag}.json").write_text(json.dumps(dict(params=params, mean_q=mq, mean_ev=me,
-                                                        objective=objective(law, tests)), indent=1))
+    summary = dict(params=params, mean_q=mq, mean_ev=me, objective=objective(law, tests))
+    (out / f"lab_{tag}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(dict(params=params, mean_q=mq, mean_ev=me)))
     for r in rows:
         print(r["test"], f"q {r['mean_q']:.1f} %  ev {r['mean_ev']:.2f} %")

@@ -53,9 +53,11 @@ L1, L2, L3, D1, SA, CA, T1, D3, SB, CB, T3, ST, W, G = range(NS)
 NP = 4
 EV, EA, ER, POOL = range(NP)
 BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B = 1, 2, 4, 8
-MECH_NONE, MECH_REFORM, MECH_FABRIC, MECH_COLUMN, MECH_TURNOVER = 0, 1, 2, 3, 4
+MECH_NONE, MECH_REFORM, MECH_FABRIC, MECH_COLUMN, MECH_TURNOVER, MECH_SLIDE = 0, 1, 2, 3, 4, 5
+SLIDING = 16
 MECH_NAMES = {"none": MECH_NONE, "reform": MECH_REFORM, "fabric": MECH_FABRIC,
-              "column": MECH_COLUMN, "turnover": MECH_TURNOVER}
+              "column": MECH_COLUMN, "turnover": MECH_TURNOVER,
+              "turnover_slide": MECH_SLIDE}
 
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -86,6 +88,14 @@ def alpha_of_e(e):
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+@numba.njit(**_JIT)
+def fresh_sc(s, c, delta1, two_r):
+    """:func:`fresh` from sin and cos of the opening angle: (l1, l2, d1)."""
+    d1 = two_r - delta1
+    d2 = two_r - delta1 * c
+    return d2 + 2.0 * d1 * c, 2.0 * d1 * s, d1
 
 
 @numba.njit(**_JIT)
@@ -136,10 +146,12 @@ def step(slots0, pt0, a, b, n1sq, t1sq, w1sq, w0, kn, kt, mu, two_r, v0, e0, mec
     # fabric gains: the pool is regained at the rate deq / gamma_f, shared over ALL the
     # orientations (measure w0_k of the set) compressed by the deviatoric increment,
     # in proportion to g_k = <(a - b)(n1^2 - 1/3)>_+ (its deviatoric normal strain)
-    fab = mech == MECH_FABRIC or mech == MECH_TURNOVER
+    fab = mech == MECH_FABRIC or mech == MECH_TURNOVER or mech == MECH_SLIDE
     gain = 0.0
     gsum = 0.0
-    a_new = alpha_of_e(e_now)
+    a_new = alpha_of_e(e_now) if fab else 0.0
+    s_new = math.sin(a_new)
+    c_new = math.cos(a_new)
     dbar = mean_overlap(slots0, two_r) if fab else 0.0
     if fab and pt0[POOL] > 0.0 and deq > 0.0:
         gain = pt0[POOL] * min(1.0, deq / p1)
@@ -203,23 +215,24 @@ def step(slots0, pt0, a, b, n1sq, t1sq, w1sq, w0, kn, kt, mu, two_r, v0, e0, mec
             f = dw / (wk + dw)
         if mech == MECH_TURNOVER:
             f = min(1.0, f + deq / p1)  # turnover: a fraction deq / gamma_t is renewed
+        elif mech == MECH_SLIDE and (st & SLIDING):
+            f = min(1.0, f + deq / p1)  # only meso-structures that slid in the last step
         if f > 0.0:
-            if True:
-                # newcomers: opening angle of the current void ratio, overlap chi x slot's
-                la1, la2, dn1, _, _ = fresh(a_new, (two_r - d1), two_r)
-                lb1, lb3, dn3, _, _ = fresh(a_new, (two_r - d3), two_r)
-                l1 = (1.0 - f) * l1 + f * 0.5 * (la1 + lb1)
-                l2 = (1.0 - f) * l2 + f * la2
-                l3 = (1.0 - f) * l3 + f * lb3
-                d1 = (1.0 - f) * d1 + f * dn1
-                d3 = (1.0 - f) * d3 + f * dn3
-                t1 = (1.0 - f) * t1
-                t3 = (1.0 - f) * t3
-                sa = min(0.5 * l2 / d1, 0.999999)
-                ca = math.sqrt(1.0 - sa * sa)
-                sb = min(0.5 * l3 / d3, 0.999999)
-                cb = math.sqrt(1.0 - sb * sb)
-                wk += dw
+            # newcomers F(alpha_e, the slot's own overlaps) mixed into its population
+            la1, la2, dn1 = fresh_sc(s_new, c_new, two_r - d1, two_r)
+            lb1, lb3, dn3 = fresh_sc(s_new, c_new, two_r - d3, two_r)
+            l1 = (1.0 - f) * l1 + f * 0.5 * (la1 + lb1)
+            l2 = (1.0 - f) * l2 + f * la2
+            l3 = (1.0 - f) * l3 + f * lb3
+            d1 = (1.0 - f) * d1 + f * dn1
+            d3 = (1.0 - f) * d3 + f * dn3
+            t1 = (1.0 - f) * t1
+            t3 = (1.0 - f) * t3
+            sa = min(0.5 * l2 / d1, 0.999999)
+            ca = math.sqrt(1.0 - sa * sa)
+            sb = min(0.5 * l3 / d3, 0.999999)
+            cb = math.sqrt(1.0 - sb * sb)
+            wk += dw
         en = b + (a - b) * n1sq[k]
         et = b + (a - b) * t1sq[k]
         ew = b + (a - b) * w1sq[k]
@@ -228,12 +241,17 @@ def step(slots0, pt0, a, b, n1sq, t1sq, w1sq, w0, kn, kt, mu, two_r, v0, e0, mec
         dl3 = -ew * l3
         bad_a = False
         bad_b = False
+        sl_a = False
+        sl_b = False
         if alive_a:
-            d1, sa, ca, t1, _, bad_a, _, _ = _hex_step(l1, l2, dl1, dl2, d1, sa, ca, t1, kn, kt,
-                                                       mu, two_r)
+            d1, sa, ca, t1, sl_a, bad_a, _, _ = _hex_step(l1, l2, dl1, dl2, d1, sa, ca, t1, kn,
+                                                          kt, mu, two_r)
         if alive_b:
-            d3, sb, cb, t3, _, bad_b, _, _ = _hex_step(l1, l3, dl1, dl3, d3, sb, cb, t3, kn, kt,
-                                                       mu, two_r)
+            d3, sb, cb, t3, sl_b, bad_b, _, _ = _hex_step(l1, l3, dl1, dl3, d3, sb, cb, t3, kn,
+                                                          kt, mu, two_r)
+        st &= ~SLIDING
+        if sl_a or sl_b:
+            st |= SLIDING
         l1 += dl1
         l2 += dl2
         l3 += dl3
@@ -310,7 +328,7 @@ def commit(slots, pt, e0, two_r, mech, p1, p2):
             slots[k, ST] = float(BUCKLED_A | BUCKLED_B)
             slots[k, G] = 0.0
             nb += 1
-            if mech == MECH_FABRIC or mech == MECH_TURNOVER:
+            if mech == MECH_FABRIC or mech == MECH_TURNOVER or mech == MECH_SLIDE:
                 pt[POOL] += slots[k, W]
                 slots[k, W] = 0.0
     if mech == MECH_REFORM:

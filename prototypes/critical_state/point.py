@@ -21,9 +21,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import kernel_cs as kc
 import numpy as np
 
-import kernel_cs as kc
 from h3d_fenicsx.law.orientations import orientation_set
 from h3d_fenicsx.law.parameters import e0_to_alpha0
 
@@ -72,8 +72,8 @@ class Point:
 
     def trial(self, a, b):
         L = self.law
-        return kc.step(self.slots, self.pt, a, b, L.n1sq, L.t1sq, L.w1sq, L.weights, L.kn, L.kt, L.mu,
-                       L.two_r, self.v0, self.e0, L.mech_id, L.p1, L.p2, self.s1, self.p1)
+        return kc.step(self.slots, self.pt, a, b, L.n1sq, L.t1sq, L.w1sq, L.weights, L.kn, L.kt,
+                       L.mu, L.two_r, self.v0, self.e0, L.mech_id, L.p1, L.p2, self.s1, self.p1)
 
     def accept(self, sa, sr):
         self.slots, self.s1 = self.s1, self.slots
@@ -138,7 +138,7 @@ def isotropic(pt: Point, p0, nsteps=20):
     for i in range(1, nsteps + 1):
         target = p0 * i / nsteps
         # mean stress is monotonic in a = b: secant on a
-        def g(x):
+        def g(x, target=target):
             sa, sr, nf = pt.trial(x, x)
             return (sa + 2 * sr) / 3 - target, sa, sr
         x0, x1 = 0.0, 1e-5
