@@ -15,19 +15,27 @@ adds, around it, the renewal mechanisms of ``README.md`` (same folder):
                   to a pool of non-load-carrying grains; the pool is regained, at the rate
                   ``d(eps_q) / gamma_f``, by the orientations compressed by the deviatoric
                   strain increment, as fresh meso-structures (opening angle of the
-                  current void ratio, contact overlap ``chi`` times the slot's) mixed into
-                  the population of that orientation (weights positive, summing to one);
+                  current void ratio, the slot's own contact overlaps) mixed into the
+                  population of a living orientation, or reborn in an empty one with
+                  ``chi`` times the mean overlap (weights positive, summing to one);
 ``MECH_COLUMN``   new contacts inside the pattern: an inner grain (radius ``rho r_g``)
                   sits in the cage of each meso-structure; when the n-branch (grains 1-4)
                   has shortened to ``2 r_g (1 + rho)`` it touches grains 1 and 4 and a
                   column 1-c-4 (two contacts in series, stiffness kn / 2) carries a normal
                   force, capped at ``kappa`` times the force of the inclined contacts
-                  (beyond that the inner grain is squeezed out sideways: the column slides).
+                  (beyond that the inner grain is squeezed out sideways: the column slides);
+``MECH_TURNOVER`` the fabric mechanism, plus a continuous renewal of every living
+                  meso-structure: a fraction ``d(eps_q) / gamma_t`` of its population is
+                  replaced, per increment, by fresh meso-structures at the opening angle of
+                  the current void ratio (same mixing rule as the fabric gains);
+``MECH_SLIDE``    (variant, not in the README's table) the same, but only meso-structures
+                  with a sliding hexagon in their last step are renewed.
 
 State (float64): ``slots[K, NS]`` per meso-structure: the package's 12 fields (l1 l2 l3
 d1 sA cA T1 d3 sB cB T3 status, same meaning) and two more: ``W`` (its weight, fabric
 mechanism; the set's weight otherwise) and ``G`` (rearrangement strain accumulated since
-it buckled, re-formation; the column's plastic shortening, column mechanism). Per point
+it buckled, re-formation; the column's plastic shortening, column mechanism); status bit
+16 marks a meso-structure that slid in its last step (``MECH_SLIDE``). Per point
 ``pt[NP]``: eps_v (compression +), eps_a, eps_r (compression +), pool (weight of lost
 meso-structures not regained yet).
 
