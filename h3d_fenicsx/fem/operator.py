@@ -40,8 +40,17 @@ _SQRT2 = math.sqrt(2.0)
 
 
 def mandel_strain(u) -> ufl.core.expr.Expr:
-    """Small strain of ``u`` as a UFL Mandel vector (xx, yy, zz, √2yz, √2xz, √2xy)."""
+    """Small strain of ``u`` as a UFL Mandel vector (xx, yy, zz, √2yz, √2xz, √2xy).
+
+    ``u`` is a displacement (a function or any UFL vector expression, such as a
+    component of ``ufl.split`` of a mixed function). In 2D (plane strain) the
+    strain is embedded in 3D as ``(exx, eyy, 0, 0, 0, √2 exy)``: ``ezz = eyz = exz
+    = 0``, so the 3D law sees the plane-strain kinematics and its ``szz``, ``syz``,
+    ``sxz`` simply do no work in the 2D equilibrium.
+    """
     e = ufl.sym(ufl.grad(u))
+    if e.ufl_shape == (2, 2):
+        return ufl.as_vector([e[0, 0], e[1, 1], 0.0, 0.0, 0.0, _SQRT2 * e[0, 1]])
     return ufl.as_vector(
         [e[0, 0], e[1, 1], e[2, 2], _SQRT2 * e[1, 2], _SQRT2 * e[0, 2], _SQRT2 * e[0, 1]]
     )
@@ -51,9 +60,11 @@ class MaterialOperator:
     """The stress of a batched material at the quadrature points of a mesh.
 
     Args:
-        mesh: The mesh (3D).
+        mesh: The mesh (3D, or 2D for plane strain: see :func:`mandel_strain`).
         material: The constitutive law.
-        du: The displacement increment of the step (the Newton unknown).
+        du: The displacement increment of the step (the Newton unknown), or the
+            displacement part of a mixed unknown (``ufl.split(dw)[0]``): only its
+            symmetric gradient is used, as the operand.
         quadrature_degree: Degree of the quadrature rule of the stress.
 
     Attributes:

@@ -85,7 +85,7 @@ class FieldWriter:
         self.path = Path(path)
         self.xdmf = XDMFFile(mesh.comm, str(self.path), "w")
         self.xdmf.write_mesh(mesh)
-        p1 = fem.functionspace(mesh, ("Lagrange", 1, (3,)))
+        p1 = fem.functionspace(mesh, ("Lagrange", 1, (mesh.geometry.dim,)))
         self.u_out = fem.Function(p1, name="displacement")
         self.dg0_tensor = fem.functionspace(mesh, ("DG", 0, (3, 3)))
         self.dg0 = fem.functionspace(mesh, ("DG", 0))

@@ -92,6 +92,9 @@ class StepSolver:
         prefix: PETSc options prefix (unique per solver).
         linear_solver: ``"mumps"`` (default, parallel direct LU) or
             ``"petsc"`` (serial only).
+        internal: ``internal(test)`` returns the UFL internal virtual work; default
+            ``int sigma : eps(test) dx`` (a mixed formulation, e.g.
+            :mod:`h3d_fenicsx.fem.second_gradient`, supplies its own).
     """
 
     def __init__(
@@ -107,6 +110,7 @@ class StepSolver:
         prefix: str = "h3d_",
         linear_solver: str = "mumps",
         timers: Timers | None = None,
+        internal: Callable | None = None,
     ):
         if not force_scale > 0:
             raise ValueError(f"force_scale = {force_scale} must be > 0")
@@ -115,7 +119,10 @@ class StepSolver:
         self.timers = timers if timers is not None else Timers()
         V = du.function_space
         v, w = ufl.TestFunction(V), ufl.TrialFunction(V)
-        residual = ufl.inner(operator.sigma, mandel_strain(v)) * operator.dx - external(v)
+        if internal is None:
+            def internal(test):
+                return ufl.inner(operator.sigma, mandel_strain(test)) * operator.dx
+        residual = internal(v) - external(v)
         jacobian = ufl.derivative(residual, du, w)
         f_form, j_form, self._operators = operator.replace_in(residual, jacobian)
         options = {

@@ -1,0 +1,424 @@
+"""The drained plane-strain biaxial test on a rectangular specimen, by finite elements.
+
+The specimen is the rectangle ``[0, W] x [0, H]`` (x1 lateral, x2 axial, unit
+thickness along x3) meshed with triangles. The 3D law sees the plane-strain
+kinematics ``eps_33 = eps_13 = eps_23 = 0`` (:func:`~h3d_fenicsx.fem.operator.mandel_strain`);
+the in-plane stresses are in the equilibrium, ``sigma_33`` is reported.
+
+Boundary conditions (smooth rigid platens, axial displacement control):
+
+* bottom ``x2 = 0``: ``u_2 = 0``; top ``x2 = H``: ``u_2`` prescribed (the platen);
+  both free to slide (no shear traction);
+* sides: the confining pressure as a traction ``-p0 n`` on both (``lateral =
+  "traction"``, default), or on the right side only with a roller ``u_1 = 0`` on the
+  left (``lateral = "roller"``);
+* with two traction sides, ``u_1 = 0`` at the corner ``(0, 0)`` removes the
+  translation; the rotation is removed by ``u_2 = 0`` on the bottom. Every
+  homogeneous strain with ``sigma_12 = 0`` is then admissible, including the in-plane
+  shear strain that an orientation set with no symmetry aligned with the axes
+  produces under axial load: the specimen stays homogeneous, and equals the material
+  point under the same control (:mod:`h3d_fenicsx.point.plane_strain`). A roller
+  forbids ``u_1`` to vary along the left side, i.e. it imposes ``eps_12 = 0`` there.
+
+Formulations (:attr:`BiaxialSettings.D`): ``D = 0``: the plain displacement
+formulation (P2 displacement); ``D > 0``: the local second-gradient mixed
+formulation of :mod:`h3d_fenicsx.fem.second_gradient` (u P2, v P1, λ DG0).
+
+Reported (compression positive): ``eps_a`` from the start of axial loading,
+``q = sigma_a - sigma_r`` with ``sigma_a`` from the platen reaction over the width
+and ``sigma_r = p0``, ``p = (sigma_a + sigma_r + sigma_33) / 3`` with ``sigma_33``
+the specimen average, ``eps_v = eps_11 + eps_22`` (volume average), and the
+averages of the stress and of the law's quantities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx import mesh as dmesh
+from mpi4py import MPI
+
+from h3d_fenicsx.fem import second_gradient as sg
+from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.law.material import Material
+
+#: Facet markers of the rectangle.
+LEFT, RIGHT, BOTTOM, TOP = 1, 2, 3, 4
+
+
+@dataclasses.dataclass
+class BiaxialSettings:
+    """Options of the FE plane-strain biaxial test (SI units; strains as fractions).
+
+    Attributes:
+        width, height: Specimen size (m).
+        nx, ny: Cells across and along (each square cut into triangles).
+        diagonal: ``"right"``, ``"left"``, ``"crossed"`` (dolfinx's diagonal types).
+        confining_pressure: p0 (Pa), > 0.
+        final_axial_strain: Axial strain at the end, in (0, 0.5].
+        axial_step, min_axial_step, max_axial_step, step_growth: Load stepping (as
+            :class:`~h3d_fenicsx.fem.triaxial.TriaxialSettings`).
+        degree: Displacement degree (2 for the mixed formulation).
+        quadrature_degree: Quadrature of the stress.
+        lateral: ``"traction"`` (both sides) or ``"roller"`` (left side ``u_1 = 0``).
+        D: Second-gradient modulus (N); 0: the plain displacement formulation.
+        penalty: Penalty r (Pa) on ``grad u - v`` (mixed formulation only).
+        rtol, atol: Newton tolerances (``atol`` relative to p0 times the height).
+    """
+
+    width: float = 0.05
+    height: float = 0.10
+    nx: int = 2
+    ny: int = 4
+    diagonal: str = "right"
+    confining_pressure: float = 200e3
+    final_axial_strain: float = 0.05
+    axial_step: float = 1e-3
+    min_axial_step: float = 1e-6
+    max_axial_step: float | None = None
+    step_growth: float = 1.0
+    degree: int = 2
+    quadrature_degree: int = 2
+    lateral: str = "traction"
+    D: float = 0.0
+    penalty: float = 0.0
+    rtol: float = 1e-9
+    atol: float = 1e-10
+
+    def validate(self) -> None:
+        """Raise ValueError naming any value out of range (before any work)."""
+        def finite_positive(x):
+            return isinstance(x, int | float) and math.isfinite(x) and x > 0
+
+        checks = [
+            (finite_positive(self.width) and finite_positive(self.height),
+             f"specimen size {self.width!r} x {self.height!r} m must be > 0"),
+            (isinstance(self.nx, int) and isinstance(self.ny, int) and self.nx >= 1
+             and self.ny >= 1, f"cells nx = {self.nx!r}, ny = {self.ny!r} must be >= 1"),
+            (self.diagonal in ("right", "left", "crossed"),
+             f"diagonal = {self.diagonal!r} must be 'right', 'left' or 'crossed'"),
+            (finite_positive(self.confining_pressure),
+             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
+            (0 < self.final_axial_strain <= 0.5,
+             f"final axial strain = {self.final_axial_strain!r} must be in (0, 0.5]"),
+            (0 < self.axial_step <= self.final_axial_strain,
+             f"axial step = {self.axial_step!r} must be in (0, final axial strain]"),
+            (0 < self.min_axial_step <= self.axial_step,
+             f"minimum axial step = {self.min_axial_step!r} must be in (0, axial step]"),
+            (self.max_axial_step is None or self.max_axial_step >= self.axial_step,
+             f"maximum axial step = {self.max_axial_step!r} must be >= axial step"),
+            (self.step_growth >= 1.0, f"step growth = {self.step_growth!r} must be >= 1"),
+            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
+            (self.quadrature_degree >= 1,
+             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
+            (self.lateral in ("traction", "roller"),
+             f"lateral = {self.lateral!r} must be 'traction' or 'roller'"),
+            (math.isfinite(self.D) and self.D >= 0,
+             f"second-gradient modulus D = {self.D!r} N must be >= 0"),
+            (math.isfinite(self.penalty) and self.penalty >= 0,
+             f"penalty r = {self.penalty!r} Pa must be >= 0"),
+            (self.D == 0 or self.degree >= 2,
+             f"degree = {self.degree}: the second-gradient formulation needs degree >= 2"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+    @property
+    def regularised(self) -> bool:
+        """The mixed second-gradient formulation (``D > 0``)."""
+        return self.D > 0
+
+
+def rectangle(comm, settings: BiaxialSettings):
+    """The triangle mesh of the specimen and its facet tags (LEFT, RIGHT, BOTTOM, TOP)."""
+    s = settings
+    msh = dmesh.create_rectangle(comm, [[0.0, 0.0], [s.width, s.height]], [s.nx, s.ny],
+                                 dmesh.CellType.triangle,
+                                 diagonal=getattr(dmesh.DiagonalType, s.diagonal))
+    return msh, _tag_sides(msh, s.width, s.height)
+
+
+def _tag_sides(msh, width, height):
+    fdim = msh.topology.dim - 1
+    tol = 1e-9 * max(width, height)
+    sides = [(LEFT, lambda x: np.isclose(x[0], 0.0, atol=tol)),
+             (RIGHT, lambda x: np.isclose(x[0], width, atol=tol)),
+             (BOTTOM, lambda x: np.isclose(x[1], 0.0, atol=tol)),
+             (TOP, lambda x: np.isclose(x[1], height, atol=tol))]
+    facets, values = [], []
+    for tag, where in sides:
+        f = dmesh.locate_entities_boundary(msh, fdim, where)
+        facets.append(f)
+        values.append(np.full(len(f), tag, dtype=np.int32))
+    facets, values = np.concatenate(facets), np.concatenate(values)
+    order = np.argsort(facets, kind="stable")
+    return dmesh.meshtags(msh, fdim, facets[order], values[order])
+
+
+class BiaxialSpecimen:
+    """The FE model of the plane-strain specimen: spaces, operator, solver, measures.
+
+    Attributes:
+        W: The function space of the unknowns (vector P2, or the mixed space).
+        w, dw: Committed totals and the Newton increment (in ``W``).
+        operator: The 3D-H (or any) material operator; its operand is the Mandel
+            strain of the displacement part of ``dw``.
+        solver: The axial-stage :class:`~h3d_fenicsx.fem.solver.StepSolver`.
+        counts: Global unknowns per field (``u``; and ``v``, ``lambda`` if mixed).
+    """
+
+    def __init__(self, comm, settings: BiaxialSettings, material: Material, mesh=None):
+        settings.validate()
+        self.comm = comm
+        self.settings = s = settings
+        self.material = material
+        if mesh is None:
+            self.mesh, self.facet_tags = rectangle(comm, settings)
+        else:
+            if mesh.topology.dim != 2:
+                raise ValueError(f"the biaxial specimen needs a 2D mesh, got "
+                                 f"dimension {mesh.topology.dim}")
+            self.mesh, self.facet_tags = mesh, _tag_sides(mesh, s.width, s.height)
+        msh = self.mesh
+        self.mixed = settings.regularised
+        if self.mixed:
+            self.W = sg.mixed_space(msh, s.degree)
+            self.law = sg.SecondGradientLaw(s.D, s.penalty)
+            self.U = self.W.sub(0)
+        else:
+            self.W = fem.functionspace(msh, ("Lagrange", s.degree, (2,)))
+            self.U = self.W
+        self.w = fem.Function(self.W, name="state")
+        self.dw = fem.Function(self.W, name="increment")
+        self.operator = MaterialOperator(msh, material, self.disp(self.dw), s.quadrature_degree)
+        self.timers = Timers()
+        self.pressure = fem.Constant(msh, 0.0)
+        self.top_increment = fem.Constant(msh, 0.0)
+        ds = ufl.Measure("ds", domain=msh, subdomain_data=self.facet_tags)
+        n = ufl.FacetNormal(msh)
+        confined = ds(RIGHT) if s.lateral == "roller" else ds(LEFT) + ds(RIGHT)
+
+        def external(test):
+            return -self.pressure * ufl.inner(n, self.disp(test)) * confined
+
+        internal = self._internal_work if self.mixed else None
+        bcs, self.top_dofs = self._boundary_conditions()
+        self.solver = StepSolver(self.operator, self.dw, external, bcs,
+                                 force_scale=s.confining_pressure * s.height, rtol=s.rtol,
+                                 atol=s.atol, timers=self.timers, prefix="h3d_biaxial_",
+                                 internal=internal)
+        self.counts = self._counts()
+
+        # Measures of the committed state.
+        dxq = self.operator.dx
+        sig = self.operator.stress_function
+        self.w_reaction = fem.Function(self.W)
+        self.w_reaction.x.array[self.top_dofs] = 1.0
+        self._reaction_form = fem.form(self._committed_work(self.w_reaction))
+        self._stress_forms = [fem.form(sig[i] * dxq) for i in (0, 1, 2, 5)]
+        self._trace_form = fem.form(ufl.div(self.disp(self.w)) * dxq)
+        self.area = self._assemble(fem.form(1.0 * dxq))
+
+    # -- formulation ----------------------------------------------------------------
+    def disp(self, f):
+        """The displacement part of a function (or test function) of ``W``."""
+        return ufl.split(f)[0] if self.mixed else f
+
+    def _internal_work(self, test):
+        dx = ufl.dx(domain=self.mesh)
+        return self.law.work(self.operator.sigma, self.operator.dx,
+                             sg.totals(self.w, self.dw), ufl.split(test), dx)
+
+    def _committed_work(self, test):
+        """Internal virtual work of the committed state (for the platen reaction)."""
+        sig, dxq = self.operator.stress_function, self.operator.dx
+        if not self.mixed:
+            return ufl.inner(sig, mandel_strain(test)) * dxq
+        return self.law.work(sig, dxq, ufl.split(self.w), ufl.split(test),
+                             ufl.dx(domain=self.mesh))
+
+    def _counts(self) -> dict[str, int]:
+        if self.mixed:
+            return sg.unknown_counts(self.W)
+        n = self.W.dofmap.index_map.size_global * self.W.dofmap.index_map_bs
+        return {"u": n, "total": n}
+
+    def _boundary_conditions(self):
+        msh, tags, U = self.mesh, self.facet_tags, self.U
+        fdim = msh.topology.dim - 1
+        msh.topology.create_connectivity(fdim, msh.topology.dim)
+        msh.topology.create_connectivity(0, msh.topology.dim)
+        zero = fem.Constant(msh, 0.0)
+
+        def side(tag, c):
+            return fem.locate_dofs_topological(U.sub(c), fdim, tags.find(tag))
+
+        top = side(TOP, 1)
+        bcs = [fem.dirichletbc(zero, side(BOTTOM, 1), U.sub(1)),
+               fem.dirichletbc(self.top_increment, top, U.sub(1))]
+        if self.settings.lateral == "roller":
+            bcs.append(fem.dirichletbc(zero, side(LEFT, 0), U.sub(0)))
+        else:
+            tol = 1e-9 * self.settings.height
+            corner = dmesh.locate_entities(msh, 0, lambda x: (np.abs(x[0]) < tol)
+                                           & (np.abs(x[1]) < tol))
+            dofs = fem.locate_dofs_topological(U.sub(0), 0, corner)
+            bcs.append(fem.dirichletbc(zero, dofs, U.sub(0)))
+        return bcs, top
+
+    # -- measures ---------------------------------------------------------------------
+    def _assemble(self, form) -> float:
+        return self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+    def response(self) -> dict[str, float]:
+        """Platen reaction (N per m of thickness), average stresses, trace of the strain,
+        top displacement of the committed state (tension positive)."""
+        avg = [self._assemble(f) / self.area for f in self._stress_forms]
+        local = self.w.x.array[self.top_dofs]
+        top = self.comm.allreduce(float(local[0]) if len(local) else -np.inf, op=MPI.MAX)
+        return {"reaction_y": self._assemble(self._reaction_form), "s_xx": avg[0],
+                "s_yy": avg[1], "s_zz": avg[2], "s_xy": avg[3] / math.sqrt(2.0),
+                "trace_eps": self._assemble(self._trace_form) / self.area, "top_uy": top}
+
+    @functools.cached_property
+    def point_areas(self) -> np.ndarray:
+        """Quadrature weight times Jacobian of each owned point."""
+        v = ufl.TestFunction(self.operator.scalar_space)
+        vec = fem.assemble_vector(fem.form(v * self.operator.dx))
+        return vec.array[: self.operator.n_owned_points].copy()
+
+    def quantity_averages(self) -> dict[str, float]:
+        """Specimen averages (area-weighted) of the law's per-point quantities."""
+        op, wts = self.operator, self.point_areas
+        total = self.comm.allreduce(wts.sum(), op=MPI.SUM)
+        n = op.n_owned_points
+        return {k: self.comm.allreduce(float((v[:n] * wts).sum()), op=MPI.SUM) / total
+                for k, v in op.quantities().items()}
+
+    def displacement(self) -> fem.Function:
+        """The committed displacement as a function of its own (collapsed) space."""
+        return self.w.sub(0).collapse() if self.mixed else self.w
+
+    # -- stages -----------------------------------------------------------------------
+    def start_from(self, state: np.ndarray) -> None:
+        """Start from a material state in equilibrium with ``p0`` on every side (e.g. an
+        isotropic compression at the material point), after checking that equilibrium.
+
+        Raises:
+            StepFailure: The state is not in equilibrium with the confining pressure.
+        """
+        op = self.operator
+        self.pressure.value = self.settings.confining_pressure
+        self.top_increment.value = 0.0
+        op.set_state(np.broadcast_to(state, op.state0.shape))
+        result = self.solver.solve()
+        if not result.converged:
+            raise StepFailure(f"the preloaded state is not in equilibrium: {result.describe()}")
+        self.w.x.array[:] += self.dw.x.array
+        self.w.x.scatter_forward()
+        op.advance()
+        self.dw.x.array[:] = 0.0
+
+
+HISTORY_COLUMNS = [
+    "step", "eps_a", "top_displacement", "force", "q", "p", "eps_v", "sigma_a_avg",
+    "sigma_r_avg", "sigma_zz_avg", "tau_xy_avg", "newton_iterations", "d_eps_a", "attempts",
+    "event_rounds", "events", "reequilibration_cuts", "wall_s",
+]
+
+
+def run_biaxial(comm, settings: BiaxialSettings, material: Material,
+                initial_state: np.ndarray, log=None, mesh=None, on_row=None):
+    """Run the drained plane-strain biaxial compression from a preloaded state.
+
+    Args:
+        comm: MPI communicator.
+        settings: The test settings (validated first).
+        material: The law.
+        initial_state: A state ``[1, m]`` in equilibrium with an isotropic ``p0`` (e.g.
+            from :func:`h3d_fenicsx.point.drivers.isotropic_compression`), copied to
+            every point.
+        log: Progress printer (rank 0), default silent.
+        mesh: A 2D mesh of the rectangle instead of the structured one.
+        on_row: Called with every history row (e.g. to write it).
+
+    Returns:
+        ``(history, specimen, stepper)``, ``history`` mapping column names to arrays
+        (row 0: the start of axial loading).
+    """
+    log = log or (lambda *a, **k: None)
+    t_start = time.perf_counter()
+    spec = BiaxialSpecimen(comm, settings, material, mesh=mesh)
+    s = settings
+    p0 = s.confining_pressure
+    spec.start_from(initial_state)
+    ref = spec.response()
+    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
+    rows: list[dict] = []
+
+    def record(step):
+        r = spec.response()
+        sigma_a = -r["reaction_y"] / s.width
+        row = {
+            "step": step.index if step else 0,
+            "eps_a": -(r["top_uy"] - ref["top_uy"]) / s.height,
+            "top_displacement": -(r["top_uy"] - ref["top_uy"]), "force": -r["reaction_y"],
+            "q": sigma_a - p0, "p": (sigma_a + p0 - r["s_zz"]) / 3,
+            "eps_v": -(r["trace_eps"] - ref["trace_eps"]), "sigma_a_avg": -r["s_yy"],
+            "sigma_r_avg": -r["s_xx"], "sigma_zz_avg": -r["s_zz"], "tau_xy_avg": -r["s_xy"],
+            "newton_iterations": step.iterations if step else 0,
+            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
+            "event_rounds": step.event_rounds if step else 0,
+            "events": step.events if step else 0,
+            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
+            "wall_s": time.perf_counter() - t_start,
+        }
+        row.update({f"avg_{k}": v for k, v in spec.quantity_averages().items()})
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
+        return row
+
+    record(None)
+
+    def set_axial(t_a, t_b):
+        spec.top_increment.value = -(t_b - t_a) * s.height
+        spec.pressure.value = p0
+
+    def on_step(step):
+        row = record(step)
+        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} "
+            f"kPa  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}  "
+            f"events {step.events:4d}  wall {row['wall_s']:7.1f} s")
+
+    stepper = LoadStepper(spec.solver, spec.w, set_axial, dt=s.axial_step,
+                          dt_min=s.min_axial_step, dt_max=s.max_axial_step or s.axial_step,
+                          grow=s.step_growth, log=log)
+    failure = None
+    try:
+        stepper.run(0.0, s.final_axial_strain, on_step=on_step)
+    except StepFailure as exc:
+        failure = exc
+    history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
+    if failure is not None:
+        failure.history = history
+        raise failure
+    return history, spec, stepper
+
+
+def write_csv(path: Path, history: dict[str, np.ndarray], comm) -> None:
+    """Write a history (columns) as CSV on rank 0."""
+    if comm.rank != 0:
+        return
+    names = list(history)
+    data = np.column_stack([history[k] for k in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
