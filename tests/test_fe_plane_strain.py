@@ -43,9 +43,16 @@ def _settings(**kw):
     return BiaxialSettings(**base)
 
 
-def test_homogeneous_plane_strain_equals_material_point(comm, material_point):
+#: A second-gradient modulus of the order that regularises a band of a few mm in this
+#: specimen (D ~ E l^2 with E ~ 1e8 Pa, l ~ 2 mm); any D > 0 must leave the homogeneous
+#: solution as it is (v = grad u, lambda = 0).
+D_REG = 500.0
+
+
+@pytest.mark.parametrize("D", [0.0, D_REG], ids=["plain", "second_gradient"])
+def test_homogeneous_plane_strain_equals_material_point(comm, material_point, D):
     mp = material_point
-    fe, spec, stepper = run_biaxial(comm, _settings(), _material(), mp.iso_state)
+    fe, spec, stepper = run_biaxial(comm, _settings(D=D), _material(), mp.iso_state)
     n_points = comm.allreduce(spec.operator.n_owned_points)
     assert stepper.n_failures == 0 and mp.cuts.sum() == 0
     np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
@@ -66,13 +73,20 @@ def test_homogeneous_plane_strain_equals_material_point(comm, material_point):
     np.testing.assert_array_equal(fe["events"], n_points * mp.events)
     # The platen reaction is the average axial stress (homogeneous specimen).
     assert np.abs(fe["q"] - (fe["sigma_a_avg"] - fe["sigma_r_avg"])).max() <= 1e-6 * scale
-    assert spec.counts == {"u": 2 * 5 * 7, "total": 70}  # P2 on the 2 x 3 rectangle
+    # Unknowns on the 2 x 3 rectangle (12 triangles, 12 vertices, 35 P2 nodes).
+    if D == 0:
+        assert spec.counts == {"u": 2 * 35, "total": 70}
+    else:  # u P2 (2 per node), v P1 (4 per vertex), lambda DG0 (4 per cell)
+        assert spec.counts == {"u": 70, "v": 48, "lambda": 48, "total": 166}
+        lam = spec.w.sub(2).collapse().x.array
+        assert np.abs(lam).max() <= 1e-8 * P0  # the multiplier of a homogeneous state
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")
-def test_one_rank_and_two_ranks_agree(comm, material_point):
+@pytest.mark.parametrize("D", [0.0, D_REG], ids=["plain", "second_gradient"])
+def test_one_rank_and_two_ranks_agree(comm, material_point, D):
     mp = material_point
-    settings = _settings(final_axial_strain=0.01)
+    settings = _settings(final_axial_strain=0.01, D=D)
     par, _, _ = run_biaxial(comm, settings, _material(), mp.iso_state)
     ser, _, _ = run_biaxial(MPI.COMM_SELF, settings, _material(), mp.iso_state)
     assert par["events"].sum() > 0

@@ -210,7 +210,8 @@ class BiaxialSpecimen:
         def external(test):
             return -self.pressure * ufl.inner(n, self.disp(test)) * confined
 
-        internal = self._internal_work if self.mixed else None
+        internal = (sg.internal_work(self.law, self.operator, self.w, self.dw)
+                    if self.mixed else None)
         bcs, self.top_dofs = self._boundary_conditions()
         self.solver = StepSolver(self.operator, self.dw, external, bcs,
                                  force_scale=s.confining_pressure * s.height, rtol=s.rtol,
@@ -232,11 +233,6 @@ class BiaxialSpecimen:
     def disp(self, f):
         """The displacement part of a function (or test function) of ``W``."""
         return ufl.split(f)[0] if self.mixed else f
-
-    def _internal_work(self, test):
-        dx = ufl.dx(domain=self.mesh)
-        return self.law.work(self.operator.sigma, self.operator.dx,
-                             sg.totals(self.w, self.dw), ufl.split(test), dx)
 
     def _committed_work(self, test):
         """Internal virtual work of the committed state (for the platen reaction)."""

@@ -47,6 +47,7 @@ the totals, the 3D-H operator on the strain increment of ``du``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import basix.ufl
 import ufl
@@ -101,7 +102,8 @@ class SecondGradientLaw:
 
     Attributes:
         D: Second-gradient modulus (N), ``Σ = D ∇v``; > 0 for a regularisation
-            (``D = 0`` keeps the mixed form with ``v`` free of energy).
+            (``D = 0`` keeps the mixed form, which still ties ``∇u`` to a continuous
+            ``v``, and then needs ``r > 0``).
         r: Penalty on ``∇u - v`` (Pa), >= 0.
     """
 
@@ -109,10 +111,16 @@ class SecondGradientLaw:
     r: float = 0.0
 
     def __post_init__(self):
-        if not self.D >= 0.0 or self.D != self.D or self.D == float("inf"):
+        if not (math.isfinite(self.D) and self.D >= 0.0):
             raise ValueError(f"second-gradient modulus D = {self.D!r} N must be >= 0 and finite")
-        if not self.r >= 0.0 or self.r == float("inf"):
+        if not (math.isfinite(self.r) and self.r >= 0.0):
             raise ValueError(f"penalty r = {self.r!r} Pa must be >= 0 and finite")
+        if self.D == 0.0 and self.r == 0.0:
+            # Without energy on v, a P1 field with zero mean on every cell is a kernel
+            # of the saddle point (more cells than vertices): the system is singular.
+            raise ValueError("second gradient with D = 0 needs a penalty r > 0 (else v is "
+                             "undetermined); D = 0 without it is the plain displacement "
+                             "formulation")
 
     def work(self, sigma, dx_sigma, fields, tests, dx):
         """The internal virtual work for the totals ``fields = (u, v, λ)`` (UFL).
@@ -135,6 +143,24 @@ class SecondGradientLaw:
         if self.r > 0.0:
             form += self.r * ufl.inner(ufl.grad(u) - v, ufl.grad(ut) - vt) * dx
         return form
+
+
+def internal_work(law: SecondGradientLaw, operator, w0: fem.Function, dw: fem.Function):
+    """``internal(test)``: the internal virtual work of a step, for
+    :class:`~h3d_fenicsx.fem.solver.StepSolver`.
+
+    Args:
+        law: The second-gradient law.
+        operator: The material operator whose operand is ``mandel_strain(split(dw)[0])``.
+        w0: Committed totals.
+        dw: The Newton increment.
+    """
+    dx = ufl.dx(domain=operator.mesh)
+
+    def internal(test):
+        return law.work(operator.sigma, operator.dx, totals(w0, dw), ufl.split(test), dx)
+
+    return internal
 
 
 def totals(w0: fem.Function, dw) -> tuple:
