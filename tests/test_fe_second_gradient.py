@@ -60,7 +60,8 @@ def _affine_problem(mesh, material, state, G, law):
         return ufl.inner(zero, ufl.split(test)[0]) * ufl.ds(domain=mesh)
 
     solver = StepSolver(op, dw, external, [bc], force_scale=P0, rtol=1e-12, atol=1e-13,
-                        internal=sg.internal_work(law, op, w, dw), prefix=f"sg{d}_")
+                        internal=sg.internal_work(law, op, w, dw), prefix=f"sg{d}_",
+                        options_extra=sg.SOLVER_OPTIONS)
     exact = fem.Function(W)
     exact.sub(0).interpolate(lambda x: G @ x[:d])
     exact.sub(1).interpolate(lambda x: np.tile(G.reshape(-1, 1), (1, x.shape[1])))

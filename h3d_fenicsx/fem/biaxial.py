@@ -147,6 +147,61 @@ def rectangle(comm, settings: BiaxialSettings):
     return msh, _tag_sides(msh, s.width, s.height)
 
 
+def msh_dimension(path) -> int:
+    """The highest dimension of the entities of a gmsh ``.msh`` file (serial, no MPI).
+
+    Raises:
+        ValueError: The file is missing, not a ``.msh`` file, or unreadable by gmsh.
+    """
+    path = Path(path)
+    name = repr(str(path))
+    if not path.is_file():
+        raise ValueError(f"mesh file {name} does not exist")
+    with path.open("rb") as f:
+        if not f.read(64).lstrip().startswith(b"$MeshFormat"):
+            raise ValueError(f"mesh file {name} is not a gmsh .msh file")
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("check")
+        try:
+            gmsh.merge(str(path))
+        except Exception as exc:  # gmsh raises plain Exceptions on bad files
+            first = (str(exc).strip().splitlines() or ["unknown error"])[0]
+            raise ValueError(f"mesh file {name} could not be read: {first}") from None
+        return max((dim for dim, _ in gmsh.model.getEntities()), default=-1)
+    finally:
+        gmsh.finalize()
+
+
+def read_rectangle(path, comm):
+    """Read a 2D gmsh mesh of a rectangle ``[0, W] x [0, H]`` (its surface a physical
+    group); returns ``(mesh, width, height)``. Check it first with :func:`msh_dimension`.
+    """
+    import gmsh
+    from dolfinx.io import gmsh as gmshio
+
+    if comm.rank == 0:
+        gmsh.initialize()
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.merge(str(path))
+    data = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+    if comm.rank == 0:
+        gmsh.finalize()
+    msh = data.mesh
+    x = msh.geometry.x
+    lo = [comm.allreduce(float(x[:, i].min()) if len(x) else np.inf, op=MPI.MIN)
+          for i in (0, 1)]
+    hi = [comm.allreduce(float(x[:, i].max()) if len(x) else -np.inf, op=MPI.MAX)
+          for i in (0, 1)]
+    if max(abs(v) for v in lo) > 1e-9 * max(hi):
+        raise ValueError(f"mesh file {str(path)!r}: the rectangle must start at (0, 0), "
+                         f"its lower left corner is {tuple(lo)}")
+    return msh, hi[0], hi[1]
+
+
 def _tag_sides(msh, width, height):
     fdim = msh.topology.dim - 1
     tol = 1e-9 * max(width, height)
@@ -216,7 +271,8 @@ class BiaxialSpecimen:
         self.solver = StepSolver(self.operator, self.dw, external, bcs,
                                  force_scale=s.confining_pressure * s.height, rtol=s.rtol,
                                  atol=s.atol, timers=self.timers, prefix="h3d_biaxial_",
-                                 internal=internal)
+                                 internal=internal,
+                                 options_extra=sg.SOLVER_OPTIONS if self.mixed else None)
         self.counts = self._counts()
 
         # Measures of the committed state.
@@ -300,6 +356,17 @@ class BiaxialSpecimen:
         return {k: self.comm.allreduce(float((v[:n] * wts).sum()), op=MPI.SUM) / total
                 for k, v in op.quantities().items()}
 
+    def points_in_disc(self, centre, radius: float) -> np.ndarray:
+        """Boolean mask of the local quadrature points (owned and ghost) whose cell has
+        its midpoint within ``radius`` of ``centre`` (a zone of whole cells)."""
+        msh, op = self.mesh, self.operator
+        cmap = msh.topology.index_map(msh.topology.dim)
+        cells = np.arange(cmap.size_local + cmap.num_ghosts, dtype=np.int32)
+        mid = dmesh.compute_midpoints(msh, msh.topology.dim, cells)[:, :2]
+        inside = np.linalg.norm(mid - np.asarray(centre, float)[:2], axis=1) <= radius
+        # The points of the quadrature space come cell by cell, in the local cell order.
+        return np.repeat(inside, op.points_per_cell)
+
     def displacement(self) -> fem.Function:
         """The committed displacement as a function of its own (collapsed) space."""
         return self.w.sub(0).collapse() if self.mixed else self.w
@@ -308,6 +375,10 @@ class BiaxialSpecimen:
     def start_from(self, state: np.ndarray) -> None:
         """Start from a material state in equilibrium with ``p0`` on every side (e.g. an
         isotropic compression at the material point), after checking that equilibrium.
+
+        Args:
+            state: ``[1, m]`` (copied to every point) or ``[n_points, m]`` (one state per
+                local point, e.g. a weaker zone: each must be at the isotropic ``p0``).
 
         Raises:
             StepFailure: The state is not in equilibrium with the confining pressure.
@@ -333,7 +404,7 @@ HISTORY_COLUMNS = [
 
 
 def run_biaxial(comm, settings: BiaxialSettings, material: Material,
-                initial_state: np.ndarray, log=None, mesh=None, on_row=None):
+                initial_state, log=None, mesh=None, on_row=None):
     """Run the drained plane-strain biaxial compression from a preloaded state.
 
     Args:
@@ -342,10 +413,12 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         material: The law.
         initial_state: A state ``[1, m]`` in equilibrium with an isotropic ``p0`` (e.g.
             from :func:`h3d_fenicsx.point.drivers.isotropic_compression`), copied to
-            every point.
+            every point; or ``initial_state(specimen)`` returning ``[n_points, m]``
+            (one state per local point, e.g. with a weaker zone).
         log: Progress printer (rank 0), default silent.
         mesh: A 2D mesh of the rectangle instead of the structured one.
-        on_row: Called with every history row (e.g. to write it).
+        on_row: Called as ``on_row(row, specimen)`` after every committed step (and
+            at the start), e.g. to write the row and the fields.
 
     Returns:
         ``(history, specimen, stepper)``, ``history`` mapping column names to arrays
@@ -356,7 +429,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
     spec = BiaxialSpecimen(comm, settings, material, mesh=mesh)
     s = settings
     p0 = s.confining_pressure
-    spec.start_from(initial_state)
+    spec.start_from(initial_state(spec) if callable(initial_state) else initial_state)
     ref = spec.response()
     columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
     rows: list[dict] = []
@@ -366,8 +439,8 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         sigma_a = -r["reaction_y"] / s.width
         row = {
             "step": step.index if step else 0,
-            "eps_a": -(r["top_uy"] - ref["top_uy"]) / s.height,
-            "top_displacement": -(r["top_uy"] - ref["top_uy"]), "force": -r["reaction_y"],
+            "eps_a": (ref["top_uy"] - r["top_uy"]) / s.height,
+            "top_displacement": ref["top_uy"] - r["top_uy"], "force": -r["reaction_y"],
             "q": sigma_a - p0, "p": (sigma_a + p0 - r["s_zz"]) / 3,
             "eps_v": -(r["trace_eps"] - ref["trace_eps"]), "sigma_a_avg": -r["s_yy"],
             "sigma_r_avg": -r["s_xx"], "sigma_zz_avg": -r["s_zz"], "tau_xy_avg": -r["s_xy"],
@@ -381,7 +454,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         row.update({f"avg_{k}": v for k, v in spec.quantity_averages().items()})
         rows.append(row)
         if on_row is not None:
-            on_row(row)
+            on_row(row, spec)
         return row
 
     record(None)

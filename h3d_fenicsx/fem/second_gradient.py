@@ -116,8 +116,9 @@ class SecondGradientLaw:
         if not (math.isfinite(self.r) and self.r >= 0.0):
             raise ValueError(f"penalty r = {self.r!r} Pa must be >= 0 and finite")
         if self.D == 0.0 and self.r == 0.0:
-            # Without energy on v, a P1 field with zero mean on every cell is a kernel
-            # of the saddle point (more cells than vertices): the system is singular.
+            # Without energy on v the saddle point is singular: measured on the elastic
+            # Jacobian (equilibrated SVD), 8 null vectors on a 2 x 4 rectangle, 15 on a
+            # 4 x 8 crossed one; none with D > 0 or r > 0.
             raise ValueError("second gradient with D = 0 needs a penalty r > 0 (else v is "
                              "undetermined); D = 0 without it is the plain displacement "
                              "formulation")
@@ -143,6 +144,12 @@ class SecondGradientLaw:
         if self.r > 0.0:
             form += self.r * ufl.inner(ufl.grad(u) - v, ufl.grad(ut) - vt) * dx
         return form
+
+
+#: PETSc options of the saddle point: MUMPS pivots off the diagonal (the λ block is
+#: zero), which delays pivots beyond its default workspace estimate (the factorisation
+#: then fails, KSP DIVERGED_PCSETUP_FAILED, seen with D = 20 N on a 4 x 8 crossed mesh).
+SOLVER_OPTIONS = {"mat_mumps_icntl_14": 200}
 
 
 def internal_work(law: SecondGradientLaw, operator, w0: fem.Function, dw: fem.Function):

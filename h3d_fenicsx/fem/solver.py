@@ -95,6 +95,7 @@ class StepSolver:
         internal: ``internal(test)`` returns the UFL internal virtual work; default
             ``int sigma : eps(test) dx`` (a mixed formulation, e.g.
             :mod:`h3d_fenicsx.fem.second_gradient`, supplies its own).
+        options_extra: More PETSc options (without the prefix), e.g. MUMPS workspace.
     """
 
     def __init__(
@@ -111,6 +112,7 @@ class StepSolver:
         linear_solver: str = "mumps",
         timers: Timers | None = None,
         internal: Callable | None = None,
+        options_extra: dict | None = None,
     ):
         if not force_scale > 0:
             raise ValueError(f"force_scale = {force_scale} must be > 0")
@@ -141,6 +143,7 @@ class StepSolver:
             options["pc_factor_mat_solver_type"] = "mumps"
         elif linear_solver != "petsc":
             raise ValueError(f"linear_solver = {linear_solver!r}: use 'mumps' or 'petsc'")
+        options.update(options_extra or {})
         self.problem = NonlinearProblem(
             f_form, du, bcs=list(bcs), J=j_form, petsc_options_prefix=prefix, petsc_options=options
         )

@@ -24,11 +24,14 @@ import numpy as np
 
 from h3d_fenicsx.law.material import Material
 from h3d_fenicsx.point.drivers import (
+    DriverError,
     DriverOptions,
     PathSegment,
     PointResults,
     _check_positive,
     _n_increments,
+    drained_triaxial,
+    isotropic_compression,
     mixed_path,
 )
 
@@ -73,3 +76,39 @@ def plane_strain_biaxial(material: Material, state, eps_a_max: float, d_eps: flo
 def biaxial_deviator(res: PointResults) -> np.ndarray:
     """In-plane deviator ``sigma_22 - sigma_11`` (Pa, compression positive) per step."""
     return res.stress[:, 1] - res.stress[:, 0]
+
+
+def presheared_state(material: Material, state, confining: float, prestrain: float,
+                     axis: str = "x3", strain=None) -> np.ndarray:
+    """A weakened state at the same isotropic stress: shear, then back to ``confining``.
+
+    From ``state`` (isotropic at ``confining``), a drained triaxial compression of
+    ``prestrain`` along ``axis``, then the stresses are brought back to the isotropic
+    ``confining`` (stress control). The meso-structures that buckled on the way stay
+    buckled (paper: irreversible), so the state carries the same stress with fewer
+    load-carrying meso-structures: a weaker material with almost the same void ratio.
+    It stands in for a looser zone (a per-point initial void ratio, which the kernel
+    does not take yet) as the imperfection of a boundary value problem.
+
+    Args:
+        material: The law.
+        state: Isotropic state at ``confining`` ``[1, m]``.
+        confining: Isotropic stress (Pa, compression positive), > 0.
+        prestrain: Axial strain of the pre-shear (fraction), > 0, e.g. 1e-3.
+        axis: Axis of the pre-shear (``"x3"``: out of the plane of a 2D specimen).
+        strain: Total strain of ``state``.
+
+    Returns:
+        The state ``[1, m]``.
+
+    Raises:
+        DriverError: The pre-shear or the return to ``confining`` failed.
+    """
+    prestrain = _check_positive("prestrain", prestrain)
+    sheared = drained_triaxial(material, state, prestrain, prestrain / 5, axis=axis,
+                               confining=confining, strain=strain)
+    back = isotropic_compression(material, confining, 10, state=sheared.state,
+                                 strain=sheared.end_strain)
+    if "failed" in back.meta:
+        raise DriverError(f"presheared state: {back.meta['failed']}")
+    return back.state

@@ -1,0 +1,99 @@
+"""The biaxial specimen with a weaker zone (not homogeneous) and demos/biaxial.py."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import MESHES, REPO, require
+
+dolfinx = require("dolfinx")
+
+from mpi4py import MPI  # noqa: E402
+
+from h3d_fenicsx.fem.biaxial import BiaxialSettings, run_biaxial  # noqa: E402
+from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
+from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
+from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point.plane_strain import presheared_state  # noqa: E402
+
+P0 = 200e3
+
+
+def _material():
+    return H3DMaterial(default_parameters().with_overrides(orientations="turned:8x8x8+sym",
+                                                           substeps=1))
+
+
+@pytest.fixture(scope="module")
+def states():
+    m = _material()
+    iso = drivers.isotropic_compression(m, P0, 20, axis="x2")
+    return iso.state, presheared_state(m, iso.state, P0, 1e-3, strain=iso.end_strain)
+
+
+def _with_weak_zone(states):
+    dense, weak = states
+
+    def initial_state(spec):
+        full = np.repeat(dense, spec.operator.n_points, axis=0)
+        full[spec.points_in_disc((0.0, 0.05), 0.015)] = weak[0]
+        return full
+
+    return initial_state
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")
+def test_weakened_specimen_one_rank_equals_two_ranks(comm, states):
+    # Not homogeneous: the weaker zone localises the buckling. Issue 13, item 6: the
+    # same history to 1e-8 up to the peak, the force within 1e-4 after it.
+    settings = BiaxialSettings(nx=2, ny=4, D=100.0, final_axial_strain=0.03,
+                               axial_step=1e-3, step_growth=1.0, min_axial_step=1e-5)
+    par, _, _ = run_biaxial(comm, settings, _material(), _with_weak_zone(states))
+    ser, _, _ = run_biaxial(MPI.COMM_SELF, settings, _material(), _with_weak_zone(states))
+    assert len(par["q"]) == len(ser["q"])
+    k = int(np.argmax(ser["q"]))
+    assert 0 < k < len(ser["q"]) - 1  # the run goes past the peak
+    for key in ("d_eps_a", "newton_iterations", "events"):
+        np.testing.assert_array_equal(par[key][: k + 1], ser[key][: k + 1], err_msg=key)
+    for key in ("q", "eps_v", "sigma_zz_avg", "avg_void_ratio"):
+        floor = P0 if key in ("q", "sigma_zz_avg") else 1e-4
+        np.testing.assert_allclose(par[key][: k + 1], ser[key][: k + 1], rtol=1e-8,
+                                   atol=1e-8 * floor, err_msg=key)
+    np.testing.assert_allclose(par["force"], ser["force"], rtol=1e-4, atol=1e-4 * P0 * 0.05)
+
+
+def _demo(tmp_path, *args, timeout=300):
+    command = [sys.executable, str(REPO / "demos" / "biaxial.py"), "--output",
+               str(tmp_path), *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
+@pytest.mark.parametrize("args, message", [
+    (["--D", "-1"], "D = -1.0 N is not allowed"),
+    (["--mesh", str(MESHES / "cylinder_n2.msh")], "its dimension is 3"),
+    (["--weak-zone", "60,50,5"], "weak_zone = '60,50,5' is not allowed"),
+    (["--p0", "0"], "p0 = 0.0 kPa"),
+])
+def test_demo_rejects_bad_input(tmp_path, args, message):
+    result = _demo(tmp_path, "--quick", *args)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert message in lines[-1] and len(lines) == 1  # one line, before any work
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
+def test_quick_demo_runs_past_the_peak(tmp_path):
+    result = _demo(tmp_path, "--quick", "--final-strain", "4")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    fd = np.genfromtxt(tmp_path / "force_displacement.csv", delimiter=",", names=True)
+    # The platen force over the width is the axial stress: F / W = q + p0.
+    np.testing.assert_allclose(fd["force_N_per_m"] / 0.05, fd["q_Pa"] + P0, rtol=1e-12)
+    np.testing.assert_allclose(fd["top_displacement_mm"], 100 * fd["eps_a"], rtol=1e-12)
+    assert np.isclose(fd["eps_a"][-1], 0.04)
+    k = int(np.argmax(fd["q_Pa"]))
+    assert 0 < k < len(fd["q_Pa"]) - 1 and fd["q_Pa"][-1] < 0.95 * fd["q_Pa"][k]
+    for name in ("history.csv", "fields.xdmf", "fields.h5"):
+        assert (tmp_path / name).is_file()
