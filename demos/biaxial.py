@@ -34,6 +34,7 @@ with the Coulomb, Roscoe and Arthur angles, the mesh study, a measured choice of
 """
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -162,6 +163,46 @@ def check_arguments(args, comm) -> str | None:
     return next((e for e in comm.allgather(error) if e is not None), None)
 
 
+def picture(points, values, band, path: Path, title: str) -> None:
+    """The deviatoric strain of the cells (at their midpoints) and the band's centre line."""
+    try:
+        import matplotlib
+    except ImportError:
+        return  # the numbers are in band.json
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(3.6, 6))
+    tri = ax.tripcolor(1e3 * points[:, 0], 1e3 * points[:, 1], values, shading="gouraud")
+    t = np.radians(band.angle_deg)
+    n, d = np.array([-np.sin(t), np.cos(t)]), np.array([np.cos(t), np.sin(t)])
+    line = band.offset * n[:, None] + d[:, None] * np.array([-0.2, 0.2])
+    ax.plot(1e3 * line[0], 1e3 * line[1], "w--", lw=1)
+    ax.set(xlim=(1e3 * points[:, 0].min(), 1e3 * points[:, 0].max()),
+           ylim=(1e3 * points[:, 1].min(), 1e3 * points[:, 1].max()), aspect="equal",
+           xlabel="x1 (mm)", ylabel="x2 (mm)", title=title)
+    fig.colorbar(tri, ax=ax, label="accumulated deviatoric strain")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def measure(spec, args) -> dict:
+    """The band of the last committed state (h3d_fenicsx.fem.band)."""
+    from h3d_fenicsx.fem.band import deviatoric_strain_cells, measure_band
+
+    points, values = deviatoric_strain_cells(spec.mesh, spec.disp(spec.w))
+    h = spec.settings.width / spec.settings.nx
+    band = measure_band(points, values, h / 2 if spec.settings.diagonal == "crossed" else h)
+    if spec.comm.rank == 0:
+        picture(points, values, band, args.output / "eps_d.png",
+                f"D = {args.D:g} N, {len(values)} cells")
+    return {"D_N": args.D, "nx": args.nx, "cells": int(len(values)),
+            "band_angle_deg": band.angle_deg, "band_width_mm": 1e3 * band.width,
+            "band_offset_mm": 1e3 * band.offset, "peak_eps_d": band.peak,
+            "median_eps_d": band.base}
+
+
 def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
 
@@ -243,7 +284,7 @@ def main(argv=None) -> int:
                                                log=log, mesh=mesh, on_row=on_row)
     except StepFailure as exc:
         log(f"the run collapsed: {exc}")
-        history, spec, status = exc.history, None, 1
+        history, spec, status = exc.history, exc.specimen, 1
     except ValueError as exc:
         log(f"error: {exc}")
         return 2
@@ -255,6 +296,12 @@ def main(argv=None) -> int:
     fd = {"top_displacement_mm": 1e3 * history["top_displacement"],
           "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
     biaxial.write_csv(out / "force_displacement.csv", fd, comm)
+    band = measure(spec, args)
+    if comm.rank == 0:
+        (out / "band.json").write_text(json.dumps(band, indent=2) + "\n")
+    log(f"band: angle {band['band_angle_deg']:.0f} deg from the x1 axis, width (FWHM of "
+        f"eps_d) {band['band_width_mm']:.1f} mm, peak eps_d {band['peak_eps_d']:.4f} over "
+        f"a median {band['median_eps_d']:.4f}")
     k = int(np.argmax(history["q"]))
     log(f"peak q {history['q'][k] / 1e3:.1f} kPa at eps_a {100 * history['eps_a'][k]:.2f} %, "
         f"last {history['q'][-1] / 1e3:.1f} kPa at {100 * history['eps_a'][-1]:.2f} %; "

@@ -95,5 +95,23 @@ def test_quick_demo_runs_past_the_peak(tmp_path):
     assert np.isclose(fd["eps_a"][-1], 0.04)
     k = int(np.argmax(fd["q_Pa"]))
     assert 0 < k < len(fd["q_Pa"]) - 1 and fd["q_Pa"][-1] < 0.95 * fd["q_Pa"][k]
-    for name in ("history.csv", "fields.xdmf", "fields.h5"):
+    for name in ("history.csv", "fields.xdmf", "fields.h5", "band.json"):
         assert (tmp_path / name).is_file()
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: a serial computation on arrays")
+def test_band_measure_finds_a_known_band():
+    from h3d_fenicsx.fem.band import measure_band
+
+    # A Gaussian band at 55 degrees through the centre: FWHM = 2 sqrt(2 ln 2) sigma.
+    x, y = np.meshgrid(np.arange(0.0005, 0.05, 0.001), np.arange(0.0005, 0.1, 0.001))
+    points = np.column_stack([x.ravel(), y.ravel()])
+    t = np.radians(55.0)
+    s = (points - [0.025, 0.05]) @ np.array([-np.sin(t), np.cos(t)])
+    sigma = 0.003
+    values = 0.02 + 0.3 * np.exp(-0.5 * (s / sigma) ** 2)
+    band = measure_band(points, values, h=0.001)
+    assert abs(band.angle_deg - 55.0) <= 1.0
+    fwhm = 2 * np.sqrt(2 * np.log(2)) * sigma
+    assert abs(band.width - fwhm) <= 0.1 * fwhm, (band.width, fwhm)
+    assert abs(band.base - 0.02) < 0.01 and band.peak > 0.25

@@ -49,10 +49,14 @@ def _settings(**kw):
 D_REG = 500.0
 
 
-@pytest.mark.parametrize("D", [0.0, D_REG], ids=["plain", "second_gradient"])
-def test_homogeneous_plane_strain_equals_material_point(comm, material_point, D):
+@pytest.mark.parametrize("D, cell", [(0.0, "triangle"), (D_REG, "triangle"),
+                                     (D_REG, "quadrilateral")],
+                         ids=["plain", "second_gradient", "second_gradient_quads"])
+def test_homogeneous_plane_strain_equals_material_point(comm, material_point, D, cell):
     mp = material_point
-    fe, spec, stepper = run_biaxial(comm, _settings(D=D), _material(), mp.iso_state)
+    quadrature = 4 if cell == "quadrilateral" else 2  # full integration of Q2 / P2
+    fe, spec, stepper = run_biaxial(comm, _settings(D=D, cell=cell, quadrature_degree=quadrature),
+                                    _material(), mp.iso_state)
     n_points = comm.allreduce(spec.operator.n_owned_points)
     assert stepper.n_failures == 0 and mp.cuts.sum() == 0
     np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
@@ -73,13 +77,17 @@ def test_homogeneous_plane_strain_equals_material_point(comm, material_point, D)
     np.testing.assert_array_equal(fe["events"], n_points * mp.events)
     # The platen reaction is the average axial stress (homogeneous specimen).
     assert np.abs(fe["q"] - (fe["sigma_a_avg"] - fe["sigma_r_avg"])).max() <= 1e-6 * scale
-    # Unknowns on the 2 x 3 rectangle (12 triangles, 12 vertices, 35 P2 nodes).
+    # Unknowns on the 2 x 3 rectangle (12 vertices; 12 triangles and 35 P2 nodes, or
+    # 6 quadrilaterals and 35 Q2 nodes).
     if D == 0:
         assert spec.counts == {"u": 2 * 35, "total": 70}
-    else:  # u P2 (2 per node), v P1 (4 per vertex), lambda DG0 (4 per cell)
+    elif cell == "triangle":  # u P2 (2 per node), v P1 (4 per vertex), lambda DG0 (4 per cell)
         assert spec.counts == {"u": 70, "v": 48, "lambda": 48, "total": 166}
+    else:
+        assert spec.counts == {"u": 70, "v": 48, "lambda": 24, "total": 142}
+    if D > 0:
         lam = spec.w.sub(2).collapse().x.array
-        assert np.abs(lam).max() <= 1e-8 * P0  # the multiplier of a homogeneous state
+        assert np.abs(lam).max(initial=0.0) <= 1e-8 * P0  # lambda = 0: homogeneous state
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")

@@ -149,3 +149,68 @@ def test_bad_laws_are_refused():
         sg.SecondGradientLaw(1.0, -2.0)
     with pytest.raises(ValueError, match="penalty r > 0"):
         sg.SecondGradientLaw(0.0)
+
+
+def _shear_layer(comm, n, D, D_in_load):
+    """Elastic second-gradient layer ``u = (sin(k y), 0)`` on the unit square, loaded by
+    the body force of that exact solution (``u`` held on the boundary; the natural
+    condition D dv/dn = 0 holds for it: g'' = 0 at y = 0, 1); returns (max nodal error of
+    u_x, its exact maximum 1, L2 error of lambda_xy, L2 norm of lambda_xy)."""
+    from h3d_fenicsx.law.elastic import LinearElastic
+
+    E, nu = 1e6, 0.25
+    G = E / (2 * (1 + nu))
+    k = np.pi
+    msh = dmesh.create_unit_square(comm, n, n, dmesh.CellType.triangle)
+    W = sg.mixed_space(msh)
+    w, dw = fem.Function(W), fem.Function(W)
+    op = MaterialOperator(msh, LinearElastic(E, nu), ufl.split(dw)[0], quadrature_degree=2)
+    law = sg.SecondGradientLaw(D)
+    x = ufl.SpatialCoordinate(msh)
+    # Strong form (Chambon et al. 2001): -div(sigma + lambda) = f with lambda = -D lap(v),
+    # v = grad u; here sigma_xy = G g', lambda_xy = -D g''', so f_x = (G k^2 + D k^4) g.
+    D_load = D if D_in_load else 0.0
+    f = ufl.as_vector([(G * k**2 + D_load * k**4) * ufl.sin(k * x[1]), 0.0])
+
+    def external(test):
+        return ufl.inner(f, ufl.split(test)[0]) * ufl.dx(domain=msh, degree=6)
+
+    Vu, _ = W.sub(0).collapse()
+    g = fem.Function(Vu)
+    g.interpolate(lambda p: np.vstack([np.sin(k * p[1]), 0 * p[0]]))
+    msh.topology.create_connectivity(1, 2)
+    dofs = fem.locate_dofs_topological((W.sub(0), Vu), 1,
+                                       dmesh.exterior_facet_indices(msh.topology))
+    bc = fem.dirichletbc(g, dofs, W.sub(0))
+    solver = StepSolver(op, dw, external, [bc], force_scale=G, rtol=1e-12, atol=1e-14,
+                        internal=sg.internal_work(law, op, w, dw), prefix="sg_layer_",
+                        options_extra=sg.SOLVER_OPTIONS)
+    assert solver.solve().converged
+    ux = dw.sub(0).collapse().x.array.reshape(-1, 2)[:, 0]
+    exact = g.x.array.reshape(-1, 2)[:, 0]
+    err = comm.allreduce(np.abs(ux - exact).max(initial=0.0), op=MPI.MAX)
+    lam = ufl.split(dw)[2][0, 1]
+    lam_exact = D * k**3 * ufl.cos(k * x[1])
+    dx = ufl.dx(domain=msh, degree=4)
+    l2 = [np.sqrt(comm.allreduce(fem.assemble_scalar(fem.form(e * dx)), op=MPI.SUM))
+          for e in ((lam - lam_exact) ** 2, lam_exact**2)]
+    return err, 1.0, l2[0], l2[1]
+
+
+def test_second_gradient_term_on_a_shear_layer(comm):
+    # The D block and the multiplier, not just the homogeneous case: with D = G / k^2
+    # the double stress carries half of the load. The FE solution converges to the
+    # exact one (u and lambda = -D lap(grad u)), while leaving D out of the load gives
+    # an error of the order of the solution itself.
+    G = 1e6 / 2.5
+    D = G / np.pi**2
+    coarse = _shear_layer(comm, 4, D, True)
+    fine = _shear_layer(comm, 8, D, True)
+    # Measured: u 0.026, 0.0065, 0.0016 at n = 4, 8, 16 (order 2); lambda 33 %, 18 %,
+    # 9.6 % in L2 (order 1, as DG0).
+    assert fine[0] <= 1e-2 and fine[0] < coarse[0] / 3
+    assert fine[2] <= 0.25 * fine[3] and fine[2] < 0.7 * coarse[2]
+    wrong = _shear_layer(comm, 8, D, False)
+    # Without D in the load the interior amplitude halves (u = sin k y is held on the
+    # sides): an error 15 times that of the consistent load.
+    assert wrong[0] > 10 * fine[0]

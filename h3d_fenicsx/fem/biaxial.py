@@ -1,7 +1,7 @@
 """The drained plane-strain biaxial test on a rectangular specimen, by finite elements.
 
 The specimen is the rectangle ``[0, W] x [0, H]`` (x1 lateral, x2 axial, unit
-thickness along x3) meshed with triangles. The 3D law sees the plane-strain
+thickness along x3) meshed with triangles (or quadrilaterals). The 3D law sees the plane-strain
 kinematics ``eps_33 = eps_13 = eps_23 = 0`` (:func:`~h3d_fenicsx.fem.operator.mandel_strain`);
 the in-plane stresses are in the equilibrium, ``sigma_33`` is reported.
 
@@ -22,7 +22,8 @@ Boundary conditions (smooth rigid platens, axial displacement control):
 
 Formulations (:attr:`BiaxialSettings.D`): ``D = 0``: the plain displacement
 formulation (P2 displacement); ``D > 0``: the local second-gradient mixed
-formulation of :mod:`h3d_fenicsx.fem.second_gradient` (u P2, v P1, λ DG0).
+formulation of :mod:`h3d_fenicsx.fem.second_gradient` (u P2, v P1, λ DG0; Q2 / Q1 /
+DG0 on quadrilaterals).
 
 Reported (compression positive): ``eps_a`` from the start of axial loading,
 ``q = sigma_a - sigma_r`` with ``sigma_a`` from the platen reaction over the width
@@ -60,14 +61,17 @@ class BiaxialSettings:
 
     Attributes:
         width, height: Specimen size (m).
-        nx, ny: Cells across and along (each square cut into triangles).
-        diagonal: ``"right"``, ``"left"``, ``"crossed"`` (dolfinx's diagonal types).
+        nx, ny: Cells across and along (squares of the grid).
+        cell: ``"triangle"`` (each square cut into triangles) or ``"quadrilateral"``.
+        diagonal: ``"right"``, ``"left"``, ``"crossed"`` (dolfinx's diagonal types; for
+            triangles).
         confining_pressure: p0 (Pa), > 0.
         final_axial_strain: Axial strain at the end, in (0, 0.5].
         axial_step, min_axial_step, max_axial_step, step_growth: Load stepping (as
             :class:`~h3d_fenicsx.fem.triaxial.TriaxialSettings`).
         degree: Displacement degree (2 for the mixed formulation).
-        quadrature_degree: Quadrature of the stress.
+        quadrature_degree: Quadrature of the stress (on quadrilaterals at least
+            ``2 * degree``: full integration).
         lateral: ``"traction"`` (both sides) or ``"roller"`` (left side ``u_1 = 0``).
         D: Second-gradient modulus (N); 0: the plain displacement formulation.
         penalty: Penalty r (Pa) on ``grad u - v`` (mixed formulation only).
@@ -78,6 +82,7 @@ class BiaxialSettings:
     height: float = 0.10
     nx: int = 2
     ny: int = 4
+    cell: str = "triangle"
     diagonal: str = "right"
     confining_pressure: float = 200e3
     final_axial_strain: float = 0.05
@@ -103,6 +108,13 @@ class BiaxialSettings:
              f"specimen size {self.width!r} x {self.height!r} m must be > 0"),
             (isinstance(self.nx, int) and isinstance(self.ny, int) and self.nx >= 1
              and self.ny >= 1, f"cells nx = {self.nx!r}, ny = {self.ny!r} must be >= 1"),
+            (self.cell in ("triangle", "quadrilateral"),
+             f"cell = {self.cell!r} must be 'triangle' or 'quadrilateral'"),
+            # Q2 under 2 x 2 Gauss points has hourglass modes, which a softening law
+            # triggers (seen: Newton diverges in a homogeneous test at 1.75 %).
+            (self.cell != "quadrilateral" or self.quadrature_degree >= 2 * self.degree,
+             f"quadrature degree = {self.quadrature_degree} on quadrilaterals of degree "
+             f"{self.degree}: use at least {2 * self.degree} (full integration)"),
             (self.diagonal in ("right", "left", "crossed"),
              f"diagonal = {self.diagonal!r} must be 'right', 'left' or 'crossed'"),
             (finite_positive(self.confining_pressure),
@@ -139,11 +151,14 @@ class BiaxialSettings:
 
 
 def rectangle(comm, settings: BiaxialSettings):
-    """The triangle mesh of the specimen and its facet tags (LEFT, RIGHT, BOTTOM, TOP)."""
+    """The mesh of the specimen and its facet tags (LEFT, RIGHT, BOTTOM, TOP)."""
     s = settings
-    msh = dmesh.create_rectangle(comm, [[0.0, 0.0], [s.width, s.height]], [s.nx, s.ny],
-                                 dmesh.CellType.triangle,
-                                 diagonal=getattr(dmesh.DiagonalType, s.diagonal))
+    corners, n = [[0.0, 0.0], [s.width, s.height]], [s.nx, s.ny]
+    if s.cell == "quadrilateral":
+        msh = dmesh.create_rectangle(comm, corners, n, dmesh.CellType.quadrilateral)
+    else:
+        msh = dmesh.create_rectangle(comm, corners, n, dmesh.CellType.triangle,
+                                     diagonal=getattr(dmesh.DiagonalType, s.diagonal))
     return msh, _tag_sides(msh, s.width, s.height)
 
 
@@ -479,7 +494,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         failure = exc
     history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
     if failure is not None:
-        failure.history = history
+        failure.history, failure.specimen = history, spec
         raise failure
     return history, spec, stepper
 

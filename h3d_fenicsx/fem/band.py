@@ -1,0 +1,121 @@
+"""A shear band in a 2D specimen: its angle and width from the deviatoric strain.
+
+The accumulated deviatoric strain of a cell is ``eps_d = sqrt(2/3 e : e)`` with ``e``
+the deviator of the 3D small strain of the total displacement (plane strain: ``eps_33
+= 0``, so ``e_33 = -tr(eps)/3``), at the cell midpoint. A straight band is found by a
+search over its inclination ``theta`` (from the x1 axis, both senses): the cells are
+binned by their distance ``s = x . n`` along the band normal ``n = (-sin theta, cos
+theta)``, and the band is the inclination whose binned profile has the highest mean
+(the sharpest band). Its width is the full width at half maximum of that profile
+above the median (the level outside the band), interpolated between bins (issue 13,
+item 4).
+
+The measure is only as fine as the mesh: bins are one mesh size wide, so a width below
+about two mesh sizes is not resolved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx import mesh as dmesh
+
+
+@dataclasses.dataclass
+class Band:
+    """A measured band.
+
+    Attributes:
+        angle_deg: Inclination from the x1 axis (degrees, in (0, 180)).
+        width: Full width at half maximum across the band (m).
+        offset: Position ``s`` of the band's centre line along its normal (m).
+        peak: Peak of the binned deviatoric strain profile.
+        base: Its median (outside the band).
+        s, profile: The binned profile (bin centres, means).
+    """
+
+    angle_deg: float
+    width: float
+    offset: float
+    peak: float
+    base: float
+    s: np.ndarray
+    profile: np.ndarray
+
+
+def deviatoric_strain_cells(msh, displacement):
+    """Midpoints ``[n, 2]`` and ``eps_d [n]`` of all cells, gathered on every rank.
+
+    Args:
+        msh: The 2D mesh.
+        displacement: The total displacement (a 2D vector function or a UFL
+            expression of one), e.g. ``ufl.split(w)[0]``.
+    """
+    comm = msh.comm
+    e2 = ufl.sym(ufl.grad(displacement))
+    tr = ufl.tr(e2)
+    dev = e2 - tr / 3 * ufl.Identity(2)
+    # e : e of the 3D deviator: the in-plane part plus e_33 = -tr / 3.
+    eps_d = ufl.sqrt(2.0 / 3.0 * (ufl.inner(dev, dev) + (tr / 3) ** 2))
+    tdim = msh.topology.dim
+    n_owned = msh.topology.index_map(tdim).size_local
+    cells = np.arange(n_owned, dtype=np.int32)
+    ref_mid = np.array([[1.0 / 3.0, 1.0 / 3.0]]) if msh.topology.cell_name() == "triangle" \
+        else np.array([[0.5, 0.5]])
+    values = fem.Expression(eps_d, ref_mid).eval(msh, cells).reshape(-1)
+    mid = dmesh.compute_midpoints(msh, tdim, cells)[:, :2]
+    mids = np.concatenate(comm.allgather(mid))
+    vals = np.concatenate(comm.allgather(values))
+    return mids, vals
+
+
+#: Inclinations tried by default (degrees from x1): both senses, none near horizontal
+#: (the platens).
+ANGLES_DEG = tuple(float(a) for a in range(20, 161))
+
+
+def measure_band(points: np.ndarray, values: np.ndarray, h: float,
+                 angles_deg=ANGLES_DEG) -> Band:
+    """The straightest, sharpest band through the cell values (see the module docstring).
+
+    Args:
+        points: Cell midpoints ``[n, 2]``.
+        values: Their deviatoric strain ``[n]``.
+        h: Bin width (the mesh size), > 0.
+        angles_deg: Inclinations tried (from the x1 axis).
+    """
+    if not h > 0:
+        raise ValueError(f"bin width h = {h!r} must be > 0")
+    best = None
+    base = float(np.median(values))
+    for a in angles_deg:
+        t = math.radians(a)
+        s = points @ np.array([-math.sin(t), math.cos(t)])
+        edges = np.arange(s.min(), s.max() + h, h)
+        idx = np.clip(np.digitize(s, edges) - 1, 0, len(edges) - 2)
+        counts = np.bincount(idx, minlength=len(edges) - 1)
+        sums = np.bincount(idx, weights=values, minlength=len(edges) - 1)
+        ok = counts > 0
+        centres = 0.5 * (edges[:-1] + edges[1:])[ok]
+        profile = sums[ok] / counts[ok]
+        k = int(np.argmax(profile))
+        if best is None or profile[k] > best[0]:
+            best = (float(profile[k]), float(a), centres, profile, k)
+    peak, angle, s, profile, k = best
+    half = base + 0.5 * (peak - base)
+
+    def crossing(step):
+        j = k
+        while 0 <= j + step < len(profile) and profile[j + step] > half:
+            j += step
+        if not 0 <= j + step < len(profile):
+            return s[j]  # the band reaches the end of the profile
+        a, b = profile[j], profile[j + step]
+        return s[j] + (s[j + step] - s[j]) * (a - half) / (a - b)
+
+    lo, hi = crossing(-1), crossing(+1)
+    return Band(angle, float(hi - lo), float(s[k]), peak, base, s, profile)
