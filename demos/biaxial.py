@@ -200,7 +200,7 @@ def measure(spec, args) -> dict:
     return {"D_N": args.D, "nx": args.nx, "cells": int(len(values)),
             "band_angle_deg": band.angle_deg, "band_width_mm": 1e3 * band.width,
             "band_offset_mm": 1e3 * band.offset, "peak_eps_d": band.peak,
-            "median_eps_d": band.base}
+            "median_eps_d": band.base, "band_found": band.found}
 
 
 def main(argv=None) -> int:
@@ -299,7 +299,8 @@ def main(argv=None) -> int:
     band = measure(spec, args)
     if comm.rank == 0:
         (out / "band.json").write_text(json.dumps(band, indent=2) + "\n")
-    log(f"band: angle {band['band_angle_deg']:.0f} deg from the x1 axis, width (FWHM of "
+    what = "band" if band["band_found"] else "no clear band; the sharpest line"
+    log(f"{what}: angle {band['band_angle_deg']:.0f} deg from the x1 axis, width (FWHM of "
         f"eps_d) {band['band_width_mm']:.1f} mm, peak eps_d {band['peak_eps_d']:.4f} over "
         f"a median {band['median_eps_d']:.4f}")
     k = int(np.argmax(history["q"]))

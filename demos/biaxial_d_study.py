@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-COLUMNS = ["D_N", "nx", "cells", "h_mm", "band_angle_deg", "band_width_mm", "peak_force_N",
+COLUMNS = ["D_N", "nx", "cells", "h_mm", "band_found", "band_angle_deg", "band_width_mm",
+           "peak_force_N",
            "eps_a_at_peak", "final_eps_a", "final_force_N", "status", "wall_s"]
 
 
@@ -55,7 +56,8 @@ def main(argv=None) -> int:
         fd = np.genfromtxt(out / "force_displacement.csv", delimiter=",", names=True)
         k = int(np.argmax(fd["force_N_per_m"]))
         rows.append({"D_N": D, "nx": args.nx, "cells": band["cells"],
-                     "h_mm": 50.0 / args.nx, "band_angle_deg": band["band_angle_deg"],
+                     "h_mm": 50.0 / args.nx, "band_found": band.get("band_found", True),
+                     "band_angle_deg": band["band_angle_deg"],
                      "band_width_mm": round(band["band_width_mm"], 2),
                      "peak_force_N": round(float(fd["force_N_per_m"][k]), 1),
                      "eps_a_at_peak": round(float(fd["eps_a"][k]), 5),

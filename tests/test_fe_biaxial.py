@@ -114,4 +114,7 @@ def test_band_measure_finds_a_known_band():
     assert abs(band.angle_deg - 55.0) <= 1.0
     fwhm = 2 * np.sqrt(2 * np.log(2)) * sigma
     assert abs(band.width - fwhm) <= 0.1 * fwhm, (band.width, fwhm)
-    assert abs(band.base - 0.02) < 0.01 and band.peak > 0.25
+    assert abs(band.base - 0.02) < 0.01 and band.peak > 0.25 and band.found
+    # A uniform field along the bottom (a diffuse zone, no inclined band) is not one.
+    flat = measure_band(points, 0.02 + 0.3 * np.exp(-points[:, 1] / 0.01), h=0.001)
+    assert not flat.found

@@ -6,7 +6,8 @@ the deviator of the 3D small strain of the total displacement (plane strain: ``e
 search over its inclination ``theta`` (from the x1 axis, both senses): the cells are
 binned by their distance ``s = x . n`` along the band normal ``n = (-sin theta, cos
 theta)``, and the band is the inclination whose binned profile has the highest mean
-(the sharpest band). Its width is the full width at half maximum of that profile
+(the sharpest band; bins with less than half the median number of cells, cut off by
+a corner, are left out). Its width is the full width at half maximum of that profile
 above the median (the level outside the band), interpolated between bins (issue 13,
 item 4).
 
@@ -36,6 +37,9 @@ class Band:
         peak: Peak of the binned deviatoric strain profile.
         base: Its median (outside the band).
         s, profile: The binned profile (bin centres, means).
+        found: The sharpest line is inclined (at least ``PLATEN_ANGLE_DEG`` from the
+            platens: a zone along a platen is no shear band) and its peak is at least
+            twice the median.
     """
 
     angle_deg: float
@@ -45,6 +49,7 @@ class Band:
     base: float
     s: np.ndarray
     profile: np.ndarray
+    found: bool = True
 
 
 def deviatoric_strain_cells(msh, displacement):
@@ -73,9 +78,10 @@ def deviatoric_strain_cells(msh, displacement):
     return mids, vals
 
 
-#: Inclinations tried by default (degrees from x1): both senses, none near horizontal
-#: (the platens).
-ANGLES_DEG = tuple(float(a) for a in range(20, 161))
+#: Inclinations tried by default (degrees from x1), both senses.
+ANGLES_DEG = tuple(float(a) for a in range(0, 180))
+#: A zone within this angle of the platens (x1) is not taken for an inclined band.
+PLATEN_ANGLE_DEG = 25.0
 
 
 def measure_band(points: np.ndarray, values: np.ndarray, h: float,
@@ -99,7 +105,8 @@ def measure_band(points: np.ndarray, values: np.ndarray, h: float,
         idx = np.clip(np.digitize(s, edges) - 1, 0, len(edges) - 2)
         counts = np.bincount(idx, minlength=len(edges) - 1)
         sums = np.bincount(idx, weights=values, minlength=len(edges) - 1)
-        ok = counts > 0
+        # Bins cut off by a corner hold a few cells only: their mean is no profile.
+        ok = counts >= max(1.0, 0.5 * np.median(counts[counts > 0]))
         centres = 0.5 * (edges[:-1] + edges[1:])[ok]
         profile = sums[ok] / counts[ok]
         k = int(np.argmax(profile))
@@ -118,4 +125,6 @@ def measure_band(points: np.ndarray, values: np.ndarray, h: float,
         return s[j] + (s[j + step] - s[j]) * (a - half) / (a - b)
 
     lo, hi = crossing(-1), crossing(+1)
-    return Band(angle, float(hi - lo), float(s[k]), peak, base, s, profile)
+    inclined = PLATEN_ANGLE_DEG <= angle <= 180.0 - PLATEN_ANGLE_DEG
+    found = inclined and peak >= 2 * base
+    return Band(angle, float(hi - lo), float(s[k]), peak, base, s, profile, found)
