@@ -192,8 +192,9 @@ def measure(spec, args) -> dict:
     from h3d_fenicsx.fem.band import deviatoric_strain_cells, measure_band
 
     points, values = deviatoric_strain_cells(spec.mesh, spec.disp(spec.w))
-    h = spec.settings.width / spec.settings.nx
-    band = measure_band(points, values, h / 2 if spec.settings.diagonal == "crossed" else h)
+    # Bins of the mesh size: the side of a right triangle of the mean cell area.
+    h = math.sqrt(2.0 * spec.area / len(values))
+    band = measure_band(points, values, h)
     if spec.comm.rank == 0:
         picture(points, values, band, args.output / "eps_d.png",
                 f"D = {args.D:g} N, {len(values)} cells")
