@@ -1,5 +1,6 @@
 """The biaxial specimen with a weaker zone (not homogeneous) and demos/biaxial.py."""
 
+import json
 import subprocess
 import sys
 
@@ -118,3 +119,32 @@ def test_band_measure_finds_a_known_band():
     # A uniform field along the bottom (a diffuse zone, no inclined band) is not one.
     flat = measure_band(points, 0.02 + 0.3 * np.exp(-points[:, 1] / 0.01), h=0.001)
     assert not flat.found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs mpirun itself")
+def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
+    # Issue 13, item 6: the regularised biaxial --quick on 1 and 2 ranks, to 1e-8 up to
+    # the peak, the force within 1e-4 after it, the same band measure.
+    runs = {}
+    for ranks in (1, 2):
+        out = tmp_path / f"r{ranks}"
+        command = [sys.executable, str(REPO / "demos" / "biaxial.py"), "--quick",
+                   "--final-strain", "4", "--output", str(out)]
+        if ranks > 1:
+            command = ["mpirun", "-n", str(ranks), *command]
+        result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        runs[ranks] = (np.genfromtxt(out / "history.csv", delimiter=",", names=True),
+                       (out / "band.json").read_text())
+    (one, band1), (two, band2) = runs[1], runs[2]
+    assert len(one) == len(two)
+    k = int(np.argmax(one["q"]))
+    assert 0 < k < len(one) - 1
+    for key in ("d_eps_a", "newton_iterations", "events"):
+        np.testing.assert_array_equal(one[key][: k + 1], two[key][: k + 1], err_msg=key)
+    np.testing.assert_allclose(one["q"][: k + 1], two["q"][: k + 1], rtol=1e-8, atol=1e-8 * P0)
+    np.testing.assert_allclose(one["force"], two["force"], rtol=1e-4, atol=1e-4 * P0 * 0.05)
+    b1, b2 = json.loads(band1), json.loads(band2)
+    assert b1["band_angle_deg"] == b2["band_angle_deg"]
+    assert abs(b1["band_width_mm"] - b2["band_width_mm"]) <= 1e-3 * b1["band_width_mm"]
