@@ -276,6 +276,41 @@ def rank0_print(comm):
     return _print
 
 
+def profile_lines(timers, counters, total: float) -> list[str]:
+    """The run's profile (rank 0's timers) and its counts, as printed lines.
+
+    The wall time is split into parts that add up to ``total``: the solves
+    (constitutive updates, assembly, linear solves and the rest of SNES), the setup
+    before the load stepping (mesh, spaces, forms, the isotropic stage without its
+    solves), the output (history rows and their averages, fields, checkpoints, the
+    plot) and what remains: the state bookkeeping of the steps (snapshots, commits,
+    event commits) and Python. The event loop is a share of the solves, not a part.
+    """
+    from h3d_fenicsx.fem.triaxial import SOLVE_TIMERS
+
+    parts = {k: timers.get(k, 0.0) for k in SOLVE_TIMERS}
+    parts["setup"] = timers.get("setup", 0.0)
+    parts["output"] = timers.get("output", 0.0) + timers.get("checkpoint", 0.0)
+    parts["state bookkeeping and other"] = total - sum(parts.values())
+    event_loop = timers.get("event loop", 0.0)
+    lines = [
+        "time (rank 0): " + ", ".join(f"{k} {v:.1f} s ({100 * v / total:.0f} %)"
+                                      for k, v in parts.items()),
+        f"the load stepping took {timers.get('load stepping', 0.0):.1f} s, the event loop "
+        f"{event_loop:.1f} s ({100 * event_loop / total:.0f} % of the run; its constitutive "
+        "updates, assembly and solves included)",
+    ]
+    names = ("constitutive updates", "stress-only updates", "tangent re-evaluations",
+             "points updated", "jacobians", "linear solves", "predictor solves",
+             "predictor fallbacks", "newton iterations", "event rounds",
+             "re-equilibration solves", "state bytes copied", "state buffers allocated")
+    for phase in ("", "increment: ", "event loop: "):
+        counts = [f"{n} {counters[phase + n]}" for n in names if phase + n in counters]
+        if counts:
+            lines.append(f"counts (rank 0) {phase or 'total: '}" + ", ".join(counts))
+    return lines
+
+
 def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
     log = rank0_print(comm)
@@ -344,18 +379,12 @@ def main(argv=None) -> int:
             f"(with a checkpoint of it in {settings.output}/checkpoint)")
         return 1
 
-    # 4. Summary: where the time went.
+    # 4. Summary: where the time went, and the work counted.
     total = time.perf_counter() - t0
-    t = specimen.timers
     log(f"done in {total:.1f} s: {len(history['step']) - 1} steps, {stepper.n_failures} cut-backs, "
         f"{int(history['events'].sum())} buckling events committed")
-    # The first three cover the whole run, event loop included; the rest is mesh and
-    # material setup, state copies (commit/revert), event commits and output.
-    parts = {k: t.get(k, 0.0) for k in ("constitutive", "assembly", "linear solve and other")}
-    parts["setup, state bookkeeping and output"] = total - sum(parts.values())
-    log("time (rank 0): " + ", ".join(f"{k} {v:.1f} s" for k, v in parts.items())
-        + f"; the event loop took {t.get('event loop', 0.0):.1f} s of the total (its "
-        "constitutive updates, assembly and solves included)")
+    for line in profile_lines(specimen.timers, specimen.counters, total):
+        log(line)
     log(f"results in {settings.output}/: history.csv, history.png, fields.xdmf, run.json")
     return 0
 

@@ -146,6 +146,29 @@ class Timers(dict):
         self[name] = self.get(name, 0.0) + seconds
 
 
+class Counters(dict):
+    """Accumulated counts of work (constitutive updates, linear solves, bytes copied).
+
+    Wall times on a shared machine are noisy; counts say what a scheme saves. Every
+    count is kept in total under its name and, while :attr:`phase` is set (the step
+    controller sets ``"increment"`` and ``"event loop"``), also under
+    ``"<phase>: <name>"``.
+
+    Attributes:
+        phase: The phase the counts are attributed to ("" for none).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.phase = ""
+
+    def add(self, name: str, n: int = 1) -> None:
+        self[name] = self.get(name, 0) + n
+        if self.phase:
+            key = f"{self.phase}: {name}"
+            self[key] = self.get(key, 0) + n
+
+
 class StepController:
     """Adaptive stepping of a load parameter with cut-back, growth and the event loop.
 
@@ -162,6 +185,8 @@ class StepController:
         min_rest_fraction: Smallest out-of-balance fraction of the re-equilibration.
         log: Receives a message for every failed attempt (e.g. print on rank 0).
         timers: Accumulates the wall time of the event loop under ``"event loop"``.
+        counters: The problem's :class:`Counters`, if it counts its work: their phase is
+            set to ``"increment"`` or ``"event loop"`` while those run.
     """
 
     def __init__(
@@ -177,6 +202,7 @@ class StepController:
         min_rest_fraction: float = 0.5**12,
         log: Callable[[str], None] | None = None,
         timers: Timers | None = None,
+        counters: Counters | None = None,
     ):
         if not (dt > 0 and dt_min > 0 and dt_min <= dt):
             raise ValueError(f"need 0 < dt_min <= dt, got dt = {dt}, dt_min = {dt_min}")
@@ -197,6 +223,7 @@ class StepController:
         self.min_rest_fraction = min_rest_fraction
         self.log = log or (lambda msg: None)
         self.timers = timers if timers is not None else Timers()
+        self.counters = counters if counters is not None else Counters()
         #: Failed attempts (cut-backs) over the controller's life.
         self.n_failures = 0
         #: The committed steps of the last :meth:`run`.
@@ -223,24 +250,27 @@ class StepController:
         info.iterations = info.events = info.event_rounds = info.reequilibration_cuts = 0
         info.why = ""
         snap = self.problem.snapshot()
+        self.counters.phase = "increment"
         att = self.problem.solve_increment(t, dt)
         self._count(info, att)
         info.iterations, info.residual_norms = att.iterations, att.residual_norms
         ok, info.why = att.converged, att.why
         if ok:
             t_ev = time.perf_counter()
+            self.counters.phase = "event loop"
             ok = self._event_loop(info)
             self.timers.add("event loop", time.perf_counter() - t_ev)
+        self.counters.phase = ""
         if ok:
             self.problem.step_done(t, dt)
         else:
             self.problem.restore(snap)
         return ok, info
 
-    @staticmethod
-    def _count(info: StepInfo, att: Attempt) -> None:
+    def _count(self, info: StepInfo, att: Attempt) -> None:
         info.total_iterations += att.iterations
         info.evaluations += att.evaluations
+        self.counters.add("newton iterations", att.iterations)
 
     def _event_loop(self, info: StepInfo) -> bool:
         """Commit pending events and re-equilibrate at the same load, until none are left."""
@@ -251,6 +281,7 @@ class StepController:
                 return False
             info.events += self.problem.commit_events()
             info.event_rounds += 1
+            self.counters.add("event rounds")
             if not self._reequilibrate(info):
                 info.why = f"re-equilibration after events: {info.why}"
                 return False
@@ -263,6 +294,7 @@ class StepController:
             f = min(size, remaining)
             att = self.problem.solve_rest(f / remaining)
             self._count(info, att)
+            self.counters.add("re-equilibration solves")
             if not att.converged:
                 info.reequilibration_cuts += 1
                 if f <= self.min_rest_fraction:

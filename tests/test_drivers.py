@@ -290,6 +290,58 @@ def test_event_loop_commits_and_reequilibrates():
     np.testing.assert_allclose(dq[:step - 1], E * 1e-4, rtol=1e-7)
 
 
+def _event_test(rest_predictor=True):
+    """The event of :class:`OneEvent` in the first axial step (whose Newton starts from
+    zero, so that the step has a Jacobian to predict the re-equilibration with)."""
+    opt = dr.DriverOptions(rest_predictor=rest_predictor)
+    mat = OneEvent(at=np.inf)
+    iso = dr.isotropic_compression(mat, P0, 4, options=opt)
+    mat.at = -iso.end_strain[0] + 0.5e-4
+    return dr.drained_triaxial(mat, iso.state, 0.0005, 1e-4, strain=iso.end_strain,
+                               options=opt)
+
+
+def test_reequilibration_from_the_prediction_of_the_last_jacobian(monkeypatch):
+    """The re-equilibration after an event starts from -J^-1 r (J: the last Jacobian of
+    the step, r: the out-of-balance at zero, known without an evaluation): the same
+    answer as a start from zero, to the Newton tolerance, with the same events."""
+    plain = _event_test(rest_predictor=False)
+    starts = []
+    original = dr.PointDriver._rest_start
+
+    def spy(self, fraction):
+        starts.append(original(self, fraction))
+        return starts[-1]
+
+    monkeypatch.setattr(dr.PointDriver, "_rest_start", spy)
+    predicted = _event_test()
+    assert len(starts) == 1 and starts[0] is not None and np.abs(starts[0]).max() > 0
+    assert plain.events[1] == predicted.events.sum() == 1
+    np.testing.assert_array_equal(plain.events, predicted.events)
+    np.testing.assert_array_equal(plain.event_rounds, predicted.event_rounds)
+    np.testing.assert_allclose(predicted.q, plain.q, rtol=1e-9, atol=1e-9 * P0)
+    np.testing.assert_allclose(predicted.eps_v, plain.eps_v, rtol=1e-9, atol=1e-15)
+    assert lateral_error(predicted, P0) < 1e-6
+
+
+def test_failed_predicted_reequilibration_is_repeated_from_zero(monkeypatch):
+    """A start that fails (here a runaway strain) costs no cut: the fraction is solved
+    again from zero, which gives exactly the answer of a run without the predictor."""
+    plain = _event_test(rest_predictor=False)
+    starts = []
+
+    def runaway(self, fraction):
+        starts.append(fraction)
+        return np.full(self._rest.n_unknowns, 1.0)  # far beyond max_strain_increment
+
+    monkeypatch.setattr(dr.PointDriver, "_rest_start", runaway)
+    failed_start = _event_test()
+    assert starts == [1.0]  # one re-equilibration, its whole out-of-balance at once
+    assert failed_start.cuts.sum() == 0
+    for name in ("q", "p", "eps_v", "events", "event_rounds"):
+        np.testing.assert_array_equal(getattr(failed_start, name), getattr(plain, name))
+
+
 # -- the 3D-H law (when the kernel exists) -------------------------------------------------
 
 

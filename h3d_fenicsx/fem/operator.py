@@ -16,6 +16,18 @@ failed one; both also reset the stress coefficient, so the residual never sees a
 stress that belongs to another state. After :meth:`advance` and
 :meth:`commit_events` ``state1`` is scratch until the next evaluation, which
 writes all of it.
+
+An atomic load step (increment, event commits, re-equilibrations) must be able to go
+back to the state it started from. Copying that state at every step would move the
+whole material state through memory once per step; instead :meth:`protect_committed`
+marks the committed buffer as the step's snapshot and nothing writes into it until
+:meth:`release_committed` (the step is done) or :meth:`restore_committed` (it
+failed). The kernel never writes ``state0``, so the only writes that could reach
+the protected buffer are an evaluation into ``state1`` after :meth:`advance` has
+swapped it there, which is redirected to a third buffer (allocated once, at the
+first step with a re-equilibration, and kept), and an event commit into a
+``state0`` that is still the protected buffer, which copies it first. A step
+without events moves no state; a failed step restores by swapping back.
 """
 
 from __future__ import annotations
@@ -35,6 +47,7 @@ from dolfinx_external_operator import (
 from mpi4py import MPI
 
 from h3d_fenicsx.law.material import Material
+from h3d_fenicsx.stepping import Counters
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -55,6 +68,8 @@ class MaterialOperator:
         material: The constitutive law.
         du: The displacement increment of the step (the Newton unknown).
         quadrature_degree: Degree of the quadrature rule of the stress.
+        counters: Where the work is counted (constitutive updates, points updated, state
+            bytes copied); default a new :class:`~h3d_fenicsx.stepping.Counters`.
 
     Attributes:
         sigma: The external operator ``sigma(deps)`` to put into forms.
@@ -64,9 +79,11 @@ class MaterialOperator:
         n_owned_points: Points in owned cells (the first ones of the arrays).
     """
 
-    def __init__(self, mesh, material: Material, du: fem.Function, quadrature_degree: int = 2):
+    def __init__(self, mesh, material: Material, du: fem.Function, quadrature_degree: int = 2,
+                 counters: Counters | None = None):
         self.mesh = mesh
         self.material = material
+        self.counters = counters if counters is not None else Counters()
         cell = mesh.topology.cell_name()
         self.stress_space = fem.functionspace(
             mesh, basix.ufl.quadrature_element(cell, degree=quadrature_degree, value_shape=(6,))
@@ -93,6 +110,10 @@ class MaterialOperator:
         self.n_owned_points = cmap.size_local * n_qp
         self.state0 = np.ascontiguousarray(material.initial_state(self.n_points))
         self.state1 = self.state0.copy()
+        #: The committed state of the step in progress, never written (or None).
+        self._protected: np.ndarray | None = None
+        #: A third state buffer, free for the trial state (or None until needed).
+        self._spare: np.ndarray | None = None
         self.stress = np.zeros((self.n_points, 6))
         self.tangent = np.zeros((self.n_points, 6, 6))
         self._stress_coefficients: list[fem.Function] = []
@@ -128,10 +149,16 @@ class MaterialOperator:
 
     def _run_update(self, deps_eval: np.ndarray, with_tangent: bool) -> None:
         deps = np.ascontiguousarray(deps_eval.reshape(self.n_points, 6))
+        if self.state1 is self._protected:
+            self.state1 = self._take_spare()
         self.material.update(
             deps, self.state0, self.stress, self.tangent if with_tangent else None, self.state1
         )
         self._stress_is_trial = True
+        self.counters.add("constitutive updates")
+        self.counters.add("points updated", self.n_points)
+        if not with_tangent:
+            self.counters.add("stress-only updates")
 
     def _stress_impl(self, deps_eval):
         self._run_update(deps_eval, with_tangent=False)
@@ -142,7 +169,7 @@ class MaterialOperator:
         return self.tangent.reshape(-1)
 
     # -- evaluation and state ----------------------------------------------------
-    def evaluate(self, operators) -> None:
+    def evaluate(self, operators, with_tangent: bool = True) -> None:
         """Update stress and tangent at the current ``du`` (the SNES callback).
 
         One material update gives both: the tangent operators of the Jacobian
@@ -151,10 +178,13 @@ class MaterialOperator:
 
         Args:
             operators: The handle returned by :meth:`replace_in`.
+            with_tangent: False: the stress only (the tangent coefficient keeps the
+                values of an earlier evaluation), for an iterate expected to be the
+                last one of a Newton solve.
         """
         f_operators, j_operators = operators
         operands = evaluate_operands(f_operators)
-        if j_operators:
+        if j_operators and with_tangent:
             evaluate_external_operators(j_operators, operands)
             self._publish_stress()
         else:
@@ -182,7 +212,18 @@ class MaterialOperator:
     def revert(self) -> None:
         """Discard the trial state (after a failed step)."""
         self.state1[:] = self.state0
+        self.counters.add("state bytes copied", self.state0.nbytes)
         self._set_stress_from(self.state0)
+
+    def discard_trial(self) -> None:
+        """Publish the committed stress again after a failed solve (no state is copied).
+
+        ``state1`` stays scratch; the stress coefficient is that of ``state0``, as a
+        residual assembled from the coefficient (:meth:`StepSolver.committed_residual
+        <h3d_fenicsx.fem.solver.StepSolver.committed_residual>`) needs.
+        """
+        if self._stress_is_trial:
+            self._set_stress_from(self.state0)
 
     def set_state(self, state: np.ndarray) -> None:
         """Replace the committed state, e.g. by a preloaded or saved one.
@@ -190,9 +231,46 @@ class MaterialOperator:
         Args:
             state: ``[n_points, m]``, or ``[1, m]`` to copy one state to every point.
         """
+        self._protected = None
         self.state0[:] = state
         self.state1[:] = self.state0
+        self.counters.add("state bytes copied", 2 * self.state0.nbytes)
         self._set_stress_from(self.state0)
+
+    # -- the committed state of a step ---------------------------------------------
+    def protect_committed(self) -> None:
+        """Keep the committed state unwritten until the step is released or restored."""
+        self._protected = self.state0
+
+    def release_committed(self) -> None:
+        """The step is committed: its starting state becomes a free buffer."""
+        old, self._protected = self._protected, None
+        if old is not None and old is not self.state0 and old is not self.state1:
+            self._spare = old if self._spare is None else self._spare
+
+    def restore_committed(self) -> None:
+        """Go back to the state protected at the start of the step (after a failure).
+
+        The protected buffer becomes ``state0`` again (a swap of references); ``state1``
+        is set equal to it, as after :meth:`revert`, which copies only on this (rare)
+        path.
+        """
+        old, self._protected = self._protected, None
+        if old is None:
+            raise RuntimeError("restore_committed without protect_committed")
+        buffers = [b for b in (self.state0, self.state1, self._spare) if b is not None]
+        free = [b for b in buffers if b is not old]
+        self.state0, self.state1 = old, free[0]
+        self._spare = free[1] if len(free) > 1 else None
+        self.revert()
+
+    def _take_spare(self) -> np.ndarray:
+        """A buffer for the trial state that is neither ``state0`` nor protected."""
+        if self._spare is None:
+            self._spare = np.empty_like(self.state0)
+            self.counters.add("state buffers allocated")
+        spare, self._spare = self._spare, None
+        return spare
 
     # -- events ----------------------------------------------------------------
     def pending_events(self) -> int:
@@ -202,6 +280,13 @@ class MaterialOperator:
 
     def commit_events(self) -> int:
         """Commit flagged events on every local point; return the global count (owned)."""
+        if self.state0 is self._protected:
+            # Copy on first write: events committed into the step's starting state
+            # (the controller commits only after a converged solve, so this is rare).
+            target = self.state1  # scratch, and never the protected buffer here
+            target[:] = self.state0
+            self.counters.add("state bytes copied", self.state0.nbytes)
+            self.state0, self.state1 = target, self._take_spare()
         n = self.n_owned_points  # owned points first: count them, commit the ghosts too
         owned = self.material.commit_events(self.state0[:n])
         self.material.commit_events(self.state0[n:])

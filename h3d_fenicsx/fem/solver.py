@@ -33,6 +33,7 @@ from dolfinx.fem.petsc import (
     assemble_vector,
     set_bc,
 )
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
@@ -75,6 +76,10 @@ class SolveResult:
 class StepSolver:
     """SNES solver of the equilibrium of one load step.
 
+    An iterate that the last residual norms predict to be the converged one is
+    evaluated without the tangent (:meth:`_expect_convergence`): the result does not
+    change, the last update of most solves is cheaper.
+
     Unknown: the displacement increment ``du`` of the step; the committed
     displacement is ``u``. The residual is
     ``F(du; v) = int sigma(eps(du)) : eps(v) dx - external(v)``.
@@ -93,6 +98,10 @@ class StepSolver:
         linear_solver: ``"mumps"`` (default, parallel direct LU) or
             ``"petsc"`` (serial only).
     """
+
+    #: An iterate is evaluated without the tangent when the quadratic estimate of its
+    #: residual norm is below this fraction of the tolerance.
+    CONVERGENCE_MARGIN = 0.1
 
     def __init__(
         self,
@@ -141,33 +150,39 @@ class StepSolver:
         self.bcs = list(bcs)
         snes.setFunction(self._residual, self.problem.b)
         #: Out-of-balance continuation: ``(vector, scale)`` added to the
-        #: residual, or None (see :meth:`LoadStepper` re-equilibration).
+        #: residual, or None (see :meth:`SpecimenStep.solve_rest`).
         self.offset: tuple[PETSc.Vec, float] | None = None
         self._zero = self.problem.x.duplicate()
         self._out_of_balance = self.problem.b.duplicate()
-        jacobian_kwargs = {
+        self._prediction = self.problem.x.duplicate()
+        #: A Jacobian was factorised since :meth:`forget_factorisations`.
+        self._factorised = False
+        #: The tangent coefficient is that of the last evaluation.
+        self._tangent_is_current = True
+        self._jacobian_kwargs = {
             "u": self.problem.u,
             "jacobian": self.problem.J,
             "preconditioner": self.problem.preconditioner,
             "bcs": list(bcs),
         }
-        snes.setJacobian(
-            self._timed(assemble_jacobian, "assembly"),
-            self.problem.A,
-            self.problem.P_mat,
-            kargs=jacobian_kwargs,
-        )
+        snes.setJacobian(self._jacobian, self.problem.A, self.problem.P_mat)
         self._norms: list[float] = []
         snes.setMonitor(lambda _snes, _it, norm: self._norms.append(float(norm)))
 
-    def _timed(self, fn, name):
-        def wrapped(*args, **kwargs):
-            t0 = time.perf_counter()
-            out = fn(*args, **kwargs)
-            self.timers.add(name, time.perf_counter() - t0)
-            return out
-
-        return wrapped
+    def _jacobian(self, snes, x, J, P) -> None:
+        """Assemble the Jacobian (SNES factorises it next, for its linear solve)."""
+        if not self._tangent_is_current:
+            # The iterate was expected to converge and its update skipped the tangent:
+            # update again with it, and assemble the residual again from the same
+            # update, so that the Newton step is the one a full update would give.
+            self.operator.counters.add("tangent re-evaluations")
+            self._timed_update(with_tangent=True)
+            self._assemble_residual(x, self.problem.b)
+        t0 = time.perf_counter()
+        assemble_jacobian(snes, x, J, P, **self._jacobian_kwargs)
+        self.timers.add("assembly", time.perf_counter() - t0)
+        self.operator.counters.add("jacobians")
+        self._factorised = True
 
     def _residual(self, snes, x, b) -> None:
         """Residual at ``x`` with the material updated first (cf.
@@ -176,7 +191,28 @@ class StepSolver:
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         x.copy(self.du.x.petsc_vec)
         self.du.x.scatter_forward()
-        self._timed_update()
+        self._timed_update(with_tangent=snes is None or not self._expect_convergence(snes))
+        self._assemble_residual(x, b)
+
+    def _expect_convergence(self, snes) -> bool:
+        """Whether the iterate about to be evaluated is expected to end the solve.
+
+        Its tangent is then not needed (SNES asks for no Jacobian after the last
+        iterate), and skipping it saves a good part of a constitutive update. Newton
+        converging quadratically, ``r_{k+1} = C r_k^2`` with ``C = r_k / r_{k-1}^2``
+        from the last two residual norms; the iterate is expected to converge if that
+        estimate is below :attr:`CONVERGENCE_MARGIN` times the tolerance. A wrong guess
+        costs one more update (:meth:`_jacobian`), never a different result.
+        """
+        norms = self._norms
+        if len(norms) < 2 or not 0.0 < norms[-1] < norms[-2]:
+            return False
+        rtol, atol = snes.getTolerances()[:2]
+        tolerance = max(atol, rtol * norms[0])
+        return norms[-1] ** 3 / norms[-2] ** 2 < self.CONVERGENCE_MARGIN * tolerance
+
+    def _assemble_residual(self, x, b) -> None:
+        """The residual from the stress and tangent coefficients as they are."""
         t0 = time.perf_counter()
         with b.localForm() as b_local:
             b_local.set(0.0)
@@ -188,8 +224,15 @@ class StepSolver:
         set_bc(b, self.bcs, x, -1.0)
         self.timers.add("assembly", time.perf_counter() - t0)
 
-    def out_of_balance(self) -> PETSc.Vec:
-        """The residual of the committed state (``du = 0``, current loads).
+    def committed_residual(self) -> PETSc.Vec:
+        """The out-of-balance of the committed state (``du = 0``, current loads).
+
+        The Dirichlet rows hold the prescribed increments of ``du``: zero at the loads
+        of a re-equilibration (``set_load(t, t)``).
+
+        Assembled from the stress coefficient, which holds the committed stress between
+        solves (set by :meth:`MaterialOperator.advance`, ``commit_events`` and
+        ``discard_trial``): no constitutive update is run.
 
         Returns one work vector, overwritten at each call (a vector per call
         would be freed by the garbage collector at moments that differ between
@@ -198,23 +241,76 @@ class StepSolver:
         saved, self.offset = self.offset, None
         r = self._out_of_balance
         self._zero.set(0.0)
-        self._residual(None, self._zero, r)
-        self.offset = saved
         self.du.x.array[:] = 0.0
+        self._assemble_residual(self._zero, r)
+        self.offset = saved
         return r
 
-    def _timed_update(self):
+    def forget_factorisations(self) -> None:
+        """From now on :meth:`predict` uses only Jacobians factorised after this call."""
+        self._factorised = False
+
+    def predict(self, rhs: PETSc.Vec, factor: float = 1.0) -> np.ndarray | None:
+        """``-factor J^{-1} rhs`` with the last factorised Jacobian: one back-substitution.
+
+        The LU factors of the last Newton iteration are still in the linear solver
+        (the matrix has not changed since), so this costs no factorisation and no
+        constitutive update.
+
+        Returns:
+            The local values (ghosts included) of the prediction of ``du``, or None
+            if no Jacobian was factorised since :meth:`forget_factorisations` or the
+            back-substitution failed (the same answer on every rank).
+        """
+        if not self._factorised:
+            return None
         t0 = time.perf_counter()
-        self.operator.evaluate(self._operators)
+        ksp = self.problem.solver.getKSP()
+        y = self._prediction
+        ksp.solve(rhs, y)
+        self.operator.counters.add("predictor solves")
+        ok = ksp.getConvergedReason() > 0
+        y.scale(-factor)
+        y.copy(self.du.x.petsc_vec)
+        self.du.x.scatter_forward()
+        guess = self.du.x.array.copy()
+        self.du.x.array[:] = 0.0
+        ok = ok and bool(np.isfinite(guess).all())
+        ok = self.du.function_space.mesh.comm.allreduce(ok, op=MPI.LAND)
+        self.timers.add("linear solve and other", time.perf_counter() - t0)
+        return guess if ok else None
+
+    def _timed_update(self, with_tangent: bool = True):
+        t0 = time.perf_counter()
+        self.operator.evaluate(self._operators, with_tangent)
+        self._tangent_is_current = with_tangent
         self.timers.add("constitutive", time.perf_counter() - t0)
 
-    def solve(self) -> SolveResult:
-        """Solve for ``du`` from its current value; check the converged reasons."""
+    def solve(self, reference_norm: float | None = None) -> SolveResult:
+        """Solve for ``du`` from its current value; check the converged reasons.
+
+        Args:
+            reference_norm: The residual norm the relative tolerance refers to; default
+                that of the first iterate (SNES's own rule). A solve started from a
+                prediction passes the norm at ``du = 0``, so that it stops at the same
+                residual as a solve started from zero would (a good start must not make
+                the tolerance tighter, and so cost iterations).
+        """
         self._norms = []
         t0 = time.perf_counter()
         c0 = self.timers.get("constitutive", 0.0) + self.timers.get("assembly", 0.0)
-        self.problem.solve()
         snes = self.problem.solver
+        tolerances = snes.getTolerances()
+        if reference_norm is not None:
+            rtol, atol = tolerances[0], tolerances[1]
+            snes.setTolerances(rtol=0.0, atol=max(atol, rtol * reference_norm))
+        try:
+            self.problem.solve()
+        finally:
+            if reference_norm is not None:
+                snes.setTolerances(*tolerances)
+        # ksp "preonly" with LU: one back-substitution per Newton iteration
+        self.operator.counters.add("linear solves", snes.getIterationNumber())
         reason = snes.getConvergedReason()
         its = snes.getIterationNumber()
         ksp_reason = snes.getKSP().getConvergedReason()
@@ -240,44 +336,56 @@ class SpecimenStep:
             smooth and its equilibrium need not be unique; starting every step the same
             way (as the material-point drivers do) follows the branch continued from the
             previous step.
+        rest_predictor: Start each re-equilibration from the prediction of the last
+            factorised Jacobian of the step (:meth:`StepSolver.predict`) instead of
+            zero, with the tolerance of a start from zero; if that solve fails, it is
+            repeated from zero before the controller cuts the fraction (the rule of
+            :meth:`solve_rest`, shared with the material-point drivers).
     """
 
     def __init__(self, solver: StepSolver, u: fem.Function,
-                 set_load: Callable[[float, float], None], predictor: bool = True):
+                 set_load: Callable[[float, float], None], predictor: bool = True,
+                 rest_predictor: bool = True):
         self.solver = solver
         self.operator = solver.operator
         self.u = u
         self.set_load = set_load
         self.predictor = predictor
+        self.rest_predictor = rest_predictor
         self._t_end = 0.0
         #: The Newton predictor: (du of the last committed load increment, its dt) or None.
         self.previous = None
         self._candidate = None
 
     def snapshot(self):
-        return self.u.x.array.copy(), self.operator.state0.copy()
+        # The material state is protected in place (no copy); u is small.
+        self.operator.protect_committed()
+        self.operator.counters.add("state bytes copied", self.u.x.array.nbytes)
+        return self.u.x.array.copy()
 
     def restore(self, snap) -> None:
-        u_saved, state_saved = snap
-        self.u.x.array[:] = u_saved
+        self.u.x.array[:] = snap
         self.u.x.scatter_forward()
         self.solver.du.x.array[:] = 0.0
-        self.operator.set_state(state_saved)
+        self.operator.restore_committed()
 
-    def _solve_and_commit(self, guess=None) -> tuple[Attempt, np.ndarray | None]:
+    def _solve_and_commit(self, guess=None, reference_norm=None
+                          ) -> tuple[Attempt, np.ndarray | None]:
         """Solve for ``du`` from ``guess``; if converged, ``u += du`` and commit the state.
 
         Returns the attempt and (if converged) a copy of the converged ``du``.
         """
         du = self.solver.du
         du.x.array[:] = 0.0 if guess is None else guess
-        result = self.solver.solve()
+        result = self.solver.solve(reference_norm)
         converged_du = None
         if result.converged:
             converged_du = du.x.array.copy()
             self.u.x.array[:] += du.x.array
             self.u.x.scatter_forward()
             self.operator.advance()
+        else:
+            self.operator.discard_trial()
         du.x.array[:] = 0.0
         why = "" if result.converged else result.describe()
         return Attempt(result.converged, result.iterations, 0, why,
@@ -286,6 +394,9 @@ class SpecimenStep:
     def solve_increment(self, t: float, dt: float) -> Attempt:
         self.set_load(t, t + dt)
         self._t_end = t + dt
+        # Re-equilibrations predict with this step's factorisations only: a run
+        # continued from a checkpoint (which keeps no factorisation) does the same.
+        self.solver.forget_factorisations()
         guess = None
         if self.predictor and self.previous is not None:
             guess = self.previous[0] * (dt / self.previous[1])
@@ -294,13 +405,31 @@ class SpecimenStep:
         return attempt
 
     def solve_rest(self, fraction: float) -> Attempt:
-        """Solve ``F(du) + (1 - fraction) r_c = 0`` at the current loads, where ``r_c``
-        is the out-of-balance force of the committed state."""
+        """Solve ``F(du) = (1 - fraction) r_c`` at the current loads, where ``r_c`` is
+        the out-of-balance force of the committed state.
+
+        With ``rest_predictor``, Newton starts from ``-J^{-1} fraction r_c`` (``J`` the
+        last factorised Jacobian of the step) and stops at the residual a start from
+        zero would stop at; if that fails, from zero.
+        """
         self.set_load(self._t_end, self._t_end)
+        r_c = self.solver.committed_residual()
         scale = 1.0 - fraction
-        self.solver.offset = (self.solver.out_of_balance(), scale) if scale else None
+        self.solver.offset = (r_c, -scale) if scale else None
         try:
-            attempt, _ = self._solve_and_commit()
+            # fraction * r_c is the residual at du = 0, the offset included
+            guess = self.solver.predict(r_c, fraction) if self.rest_predictor else None
+            reference = fraction * r_c.norm()
+            attempt = None
+            if guess is not None:
+                attempt, _ = self._solve_and_commit(guess, reference)
+                if not attempt.converged:
+                    self.operator.counters.add("predictor fallbacks")
+            if attempt is None or not attempt.converged:
+                first = attempt
+                attempt, _ = self._solve_and_commit()
+                if first is not None:
+                    attempt.iterations += first.iterations
         finally:
             self.solver.offset = None
         if not attempt.converged:
@@ -315,6 +444,7 @@ class SpecimenStep:
         return self.operator.commit_events()
 
     def step_done(self, t: float, dt: float) -> None:
+        self.operator.release_committed()
         if self._candidate is not None:
             self.previous = self._candidate
 
@@ -328,7 +458,7 @@ class LoadStepper(StepController):
         set_load: See :class:`SpecimenStep`.
         dt, dt_min, dt_max, grow, cut, easy_iterations, max_event_rounds, log: See
             :class:`~h3d_fenicsx.stepping.StepController`.
-        predictor: See :class:`SpecimenStep`.
+        predictor, rest_predictor: See :class:`SpecimenStep`.
     """
 
     def __init__(
@@ -345,7 +475,10 @@ class LoadStepper(StepController):
         max_event_rounds: int = 50,
         log: Callable[[str], None] | None = None,
         predictor: bool = True,
+        rest_predictor: bool = True,
     ):
-        super().__init__(SpecimenStep(solver, u, set_load, predictor), dt, dt_min, dt_max,
+        super().__init__(SpecimenStep(solver, u, set_load, predictor, rest_predictor),
+                         dt, dt_min, dt_max,
                          grow=grow, cut=cut, easy_iterations=easy_iterations,
-                         max_event_rounds=max_event_rounds, log=log, timers=solver.timers)
+                         max_event_rounds=max_event_rounds, log=log, timers=solver.timers,
+                         counters=solver.operator.counters)

@@ -121,6 +121,10 @@ class TriaxialSettings:
             )
 
 
+#: The timers of the solves (:class:`~h3d_fenicsx.fem.solver.StepSolver`): constitutive
+#: updates, assembly, and the linear solves with what else SNES does.
+SOLVE_TIMERS = ("constitutive", "assembly", "linear solve and other")
+
 HISTORY_COLUMNS = [
     "step", "eps_a", "q", "p", "eps_v", "q_avg", "p_avg", "sigma_r_avg",
     "newton_iterations", "d_eps_a", "attempts", "event_rounds", "events",
@@ -149,6 +153,8 @@ class TriaxialSpecimen:
         self.du = fem.Function(self.V, name="displacement_increment")
         self.operator = MaterialOperator(msh, material, self.du, settings.quadrature_degree)
         self.timers = Timers()
+        #: Counts of the work done (constitutive updates, linear solves, state copies).
+        self.counters = self.operator.counters
 
         self.pressure = fem.Constant(msh, 0.0)
         self.top_increment = fem.Constant(msh, 0.0)
@@ -494,6 +500,7 @@ def run_triaxial(
 
     def save_checkpoint() -> Path:
         t_ck = time.perf_counter()
+        counted = spec.timers.get("checkpoint", 0.0)
         prev = stepper.problem.previous
         if prev is not None:
             predictor.x.array[:] = prev[0]
@@ -504,11 +511,13 @@ def run_triaxial(
         path, size = ckpt.write_checkpoint(out, comm, spec.mesh, spec.u, op, data,
                                            predictor if prev is not None else None)
         last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
+        spec.timers["checkpoint"] = counted + time.perf_counter() - t_ck
         log(f"checkpoint of step {last['step']} written to {path} ({size / 2**20:.1f} MiB, "
             f"{time.perf_counter() - t_ck:.1f} s)")
         return path
 
     def on_step(step):
+        t_out = time.perf_counter()
         row = record(step)
         history.append(row)
         last["t"], last["step"] = step.t, step.index
@@ -521,6 +530,7 @@ def run_triaxial(
             f"  eta {eta:6.0f} s")
         if fields is not None and settings.write_every and step.index % settings.write_every == 0:
             fields.write(row["eps_a"])
+        spec.timers.add("output", time.perf_counter() - t_out)
         # The ranks agree on stopping and on checkpoints (rank 0's clock decides the time).
         wants_stop = stop.requested is not None or step.index == interrupt_at_step
         due = (step.index % checkpoint_every == 0 if checkpoint_every
@@ -534,12 +544,18 @@ def run_triaxial(
                                      step.index)
 
     failure = None
+    # Setup without the solves of the isotropic stage (counted in their own timers).
+    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)
+    spec.timers.add("setup", time.perf_counter() - t_start - solving)
     with _StopRequest() as stop:
+        t_run = time.perf_counter()
         try:
             stepper.run(t0, final, on_step=on_step, first_index=first)
         except (StepFailure, RunInterrupted) as exc:
             failure = exc
         finally:
+            spec.timers.add("load stepping", time.perf_counter() - t_run)
+            t_out = time.perf_counter()
             if fields is not None:
                 fields.write_final(history.rows[-1]["eps_a"])
                 fields.close()
@@ -548,6 +564,7 @@ def run_triaxial(
             if comm.rank == 0 and len(cols["eps_a"]) > 1:
                 plot_history(out / "history.png", cols,
                              title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
+            spec.timers.add("output", time.perf_counter() - t_out)
         if not isinstance(failure, RunInterrupted) and last["saved_step"] != last["step"]:
             save_checkpoint()  # the end of the run (or its last committed step)
     if failure is not None:

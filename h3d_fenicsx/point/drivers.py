@@ -197,6 +197,9 @@ class DriverOptions:
             event loop not settling, e.g. a material point that has lost all its
             meso-structures), stop and return the steps done so far, with the
             reason in ``meta["failed"]``, instead of raising.
+        rest_predictor: Start each re-equilibration after events from the prediction
+            of the step's last Jacobian (then from zero if that fails), as the FE
+            does (:class:`h3d_fenicsx.fem.solver.SpecimenStep`).
     """
 
     tol: float = 1e-8
@@ -210,6 +213,7 @@ class DriverOptions:
     axisymmetric: bool = False
     stop_on_failure: bool = False
     max_strain_increment: float = 0.05
+    rest_predictor: bool = True
 
     def __post_init__(self):
         if not (math.isfinite(self.max_strain_increment) and self.max_strain_increment > 0.0):
@@ -396,6 +400,8 @@ class PointDriver:
         self._tan = np.zeros((1, 6, 6))
         self._st1 = np.zeros((1, m))
         self._predictor: dict[str, np.ndarray] = {}
+        #: The last Newton Jacobian of the current step (the re-equilibration predictor).
+        self._last_jacobian: np.ndarray | None = None
         self._candidate: tuple[str, np.ndarray] | None = None
         self._control: StepControl | None = None
         self._rest: StepControl | None = None
@@ -411,14 +417,20 @@ class PointDriver:
         self.material.update(self._deps, self.state, self._sig, self._tan, self._st1)
         return self._sig[0], self._tan[0]
 
-    def _solve(self, control: StepControl, frac: float, target: np.ndarray, ref: float):
-        """Newton with backtracking from the committed state; (ok, u, iters, evals)."""
+    def _solve(self, control: StepControl, frac: float, target: np.ndarray, ref: float,
+               start: np.ndarray | None = None):
+        """Newton with backtracking from the committed state; (ok, u, iters, evals).
+
+        ``start``: the first iterate (default the step predictor, or zero).
+        """
         opt = self.options
         k = control.n_unknowns
         fixed = control.fixed * frac
         A, B = control.free, control.rows
         u = np.zeros(k)
-        if control.predict and control.key in self._predictor:
+        if start is not None:
+            u = start.copy()
+        elif control.predict and control.key in self._predictor:
             u = self._predictor[control.key] * frac
         evals = 1
         sig, tan = self._evaluate(fixed + A @ u)
@@ -442,6 +454,7 @@ class PointDriver:
             if it == opt.max_iter:
                 break
             jac = B @ tan @ A
+            self._last_jacobian = jac
             try:
                 du = np.linalg.solve(jac, -r)
             except np.linalg.LinAlgError:
@@ -468,14 +481,15 @@ class PointDriver:
                   abs(float(np.mean(self.stress[:3]))))
         return ref if ref > 0.0 else 1e-300
 
-    def _solve_fraction(self, control: StepControl, frac: float, share: float) -> Attempt:
+    def _solve_fraction(self, control: StepControl, frac: float, share: float,
+                        start: np.ndarray | None = None) -> Attempt:
         """Solve ``frac`` of ``control``'s prescribed strain while the controlled stresses
         go ``share`` of the way from their committed values to the targets; commit if
-        converged (the only place the state changes)."""
+        converged (the only place the state changes). ``start``: see :meth:`_solve`."""
         current = control.rows @ self.stress
         target = current + share * (control.target - current)
         ref = self._reference(control, target)
-        ok, u, its, evals = self._solve(control, frac, target, ref)
+        ok, u, its, evals = self._solve(control, frac, target, ref, start)
         if not ok:
             why = (f"fraction {frac:.3g} of the step, prescribed strain increment "
                    f"{np.array2string(control.fixed * frac, precision=3)}, stress target "
@@ -501,11 +515,43 @@ class PointDriver:
         self._candidate = None
 
     def solve_increment(self, t: float, dt: float) -> Attempt:
+        # Re-equilibrations predict with the Jacobians of this step only (as the FE).
+        self._last_jacobian = None
         # Stress targets are approached linearly from the committed value.
         return self._solve_fraction(self._control, dt, dt / (1.0 - t))
 
     def solve_rest(self, fraction: float) -> Attempt:
-        return self._solve_fraction(self._rest, fraction, fraction)
+        """Remove ``fraction`` of the out-of-balance of the committed state.
+
+        The rule of the FE (:meth:`h3d_fenicsx.fem.solver.SpecimenStep.solve_rest`):
+        with ``rest_predictor``, Newton starts from the prediction of the last Jacobian
+        of the step and, if that fails, again from zero; the tolerance is absolute, the
+        same for both starts.
+        """
+        start = self._rest_start(fraction) if self.options.rest_predictor else None
+        if start is None:
+            return self._solve_fraction(self._rest, fraction, fraction)
+        predicted = self._solve_fraction(self._rest, fraction, fraction, start)
+        if predicted.converged:
+            return predicted
+        attempt = self._solve_fraction(self._rest, fraction, fraction)
+        attempt.iterations += predicted.iterations
+        attempt.evaluations += predicted.evaluations
+        return attempt
+
+    def _rest_start(self, fraction: float) -> np.ndarray | None:
+        """``-J^{-1} r`` with ``r`` the residual at zero (known without an evaluation:
+        the committed stress) and ``J`` the last Jacobian of the step; None without one."""
+        control, jac = self._rest, self._last_jacobian
+        if control.n_unknowns == 0 or jac is None or jac.shape[0] != control.n_unknowns:
+            return None
+        current = control.rows @ self.stress
+        residual = fraction * (current - control.target)
+        try:
+            start = -np.linalg.solve(jac, residual)
+        except np.linalg.LinAlgError:
+            return None
+        return start if np.all(np.isfinite(start)) else None
 
     def pending_events(self) -> int:
         return int(np.sum(self.material.pending_events(self.state)))
