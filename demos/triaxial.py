@@ -190,33 +190,12 @@ def _check_mesh_file(path: Path) -> None:
     Raises:
         ValueError: The file is missing, unreadable or not a specimen mesh.
     """
-    from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP
+    from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, gmsh_model
 
     name = repr(str(path))
-    if not path.is_file():
-        what = "is a folder" if path.is_dir() else "does not exist"
-        raise ValueError(f"mesh file {name} {what}; generate one with 'python -m "
-                         f"h3d_fenicsx.fem.mesh {path}' or use one of meshes/*.msh")
-    try:
-        with path.open("rb") as f:
-            head = f.read(64)
-    except OSError as exc:
-        raise ValueError(f"mesh file {name} cannot be read: {exc.strerror or exc}") from None
-    if not head.lstrip().startswith(b"$MeshFormat"):
-        raise ValueError(f"mesh file {name} is not a gmsh .msh file (it does not start with "
-                         "$MeshFormat)")
-    import gmsh
-
-    gmsh.initialize()
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("check")
-        try:
-            gmsh.merge(str(path))
-        except Exception as exc:  # gmsh raises plain Exceptions on bad files
-            first = (str(exc).strip().splitlines() or ["unknown error"])[0]
-            raise ValueError(f"mesh file {name} could not be read as a gmsh mesh: "
-                             f"{first}") from None
+    hint = (f"; generate one with 'python -m h3d_fenicsx.fem.mesh {path}' or use one of "
+            "meshes/*.msh")
+    with gmsh_model(path, hint) as gmsh:
         if not gmsh.model.getEntities(3):
             raise ValueError(f"mesh file {name} is not a specimen mesh: it has no volume")
         found = {tag for dim, tag in gmsh.model.getPhysicalGroups(2)}
@@ -224,8 +203,6 @@ def _check_mesh_file(path: Path) -> None:
         if missing:
             raise ValueError(f"mesh file {name} lacks the physical groups {sorted(missing)} "
                              f"(bottom={BOTTOM}, top={TOP}, lateral={LATERAL})")
-    finally:
-        gmsh.finalize()
 
 
 def check_arguments(args, comm) -> str | None:

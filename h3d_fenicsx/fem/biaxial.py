@@ -47,8 +47,15 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from h3d_fenicsx.fem import second_gradient as sg
+from h3d_fenicsx.fem.mesh import gmsh_model
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.fem.solver import (
+    LoadStepper,
+    StepFailure,
+    StepSolver,
+    Timers,
+    load_step_checks,
+)
 from h3d_fenicsx.law.material import Material
 
 #: Facet markers of the rectangle.
@@ -117,20 +124,7 @@ class BiaxialSettings:
              f"{self.degree}: use at least {2 * self.degree} (full integration)"),
             (self.diagonal in ("right", "left", "crossed"),
              f"diagonal = {self.diagonal!r} must be 'right', 'left' or 'crossed'"),
-            (finite_positive(self.confining_pressure),
-             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
-            (0 < self.final_axial_strain <= 0.5,
-             f"final axial strain = {self.final_axial_strain!r} must be in (0, 0.5]"),
-            (0 < self.axial_step <= self.final_axial_strain,
-             f"axial step = {self.axial_step!r} must be in (0, final axial strain]"),
-            (0 < self.min_axial_step <= self.axial_step,
-             f"minimum axial step = {self.min_axial_step!r} must be in (0, axial step]"),
-            (self.max_axial_step is None or self.max_axial_step >= self.axial_step,
-             f"maximum axial step = {self.max_axial_step!r} must be >= axial step"),
-            (self.step_growth >= 1.0, f"step growth = {self.step_growth!r} must be >= 1"),
-            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
-            (self.quadrature_degree >= 1,
-             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
+            *load_step_checks(self),
             (self.lateral in ("traction", "roller"),
              f"lateral = {self.lateral!r} must be 'traction' or 'roller'"),
             (math.isfinite(self.D) and self.D >= 0,
@@ -168,27 +162,8 @@ def msh_dimension(path) -> int:
     Raises:
         ValueError: The file is missing, not a ``.msh`` file, or unreadable by gmsh.
     """
-    path = Path(path)
-    name = repr(str(path))
-    if not path.is_file():
-        raise ValueError(f"mesh file {name} does not exist")
-    with path.open("rb") as f:
-        if not f.read(64).lstrip().startswith(b"$MeshFormat"):
-            raise ValueError(f"mesh file {name} is not a gmsh .msh file")
-    import gmsh
-
-    gmsh.initialize()
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("check")
-        try:
-            gmsh.merge(str(path))
-        except Exception as exc:  # gmsh raises plain Exceptions on bad files
-            first = (str(exc).strip().splitlines() or ["unknown error"])[0]
-            raise ValueError(f"mesh file {name} could not be read: {first}") from None
+    with gmsh_model(path) as gmsh:
         return max((dim for dim, _ in gmsh.model.getEntities()), default=-1)
-    finally:
-        gmsh.finalize()
 
 
 def read_rectangle(path, comm):

@@ -24,6 +24,8 @@ Generate the stored meshes with ``python -m h3d_fenicsx.fem.mesh`` (see ``--help
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 BOTTOM, TOP, LATERAL = 1, 2, 3
@@ -31,6 +33,51 @@ SPECIMEN = 1
 
 #: Default specimen size (m): a 50 mm x 100 mm laboratory sample.
 DEFAULT_DIAMETER = 0.05
+
+
+@contextlib.contextmanager
+def gmsh_model(path: str | Path, hint: str = "") -> Iterator:
+    """A gmsh ``.msh`` file loaded into a gmsh model, to inspect it (serial, no MPI).
+
+    Yields the ``gmsh`` module with the file merged into a fresh model; gmsh is
+    finalised on exit.
+
+    Args:
+        path: The mesh file.
+        hint: Appended to the message when the file does not exist (how to make one).
+
+    Raises:
+        ValueError: One line naming the file: missing, unreadable, not a ``.msh`` file
+            (it does not start with ``$MeshFormat``), or rejected by gmsh.
+    """
+    path = Path(path)
+    name = repr(str(path))
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise ValueError(f"mesh file {name} {what}{hint}")
+    try:
+        with path.open("rb") as f:
+            head = f.read(64)
+    except OSError as exc:
+        raise ValueError(f"mesh file {name} cannot be read: {exc.strerror or exc}") from None
+    if not head.lstrip().startswith(b"$MeshFormat"):
+        raise ValueError(f"mesh file {name} is not a gmsh .msh file (it does not start with "
+                         "$MeshFormat)")
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("check")
+        try:
+            gmsh.merge(str(path))
+        except Exception as exc:  # gmsh raises plain Exceptions on bad files
+            first = (str(exc).strip().splitlines() or ["unknown error"])[0]
+            raise ValueError(f"mesh file {name} could not be read as a gmsh mesh: "
+                             f"{first}") from None
+        yield gmsh
+    finally:
+        gmsh.finalize()
 
 
 def generate_cylinder(

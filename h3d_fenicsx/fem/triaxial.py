@@ -45,7 +45,13 @@ from mpi4py import MPI
 
 from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.fem.solver import (
+    LoadStepper,
+    StepFailure,
+    StepSolver,
+    Timers,
+    load_step_checks,
+)
 from h3d_fenicsx.law.material import Material
 
 
@@ -92,24 +98,11 @@ class TriaxialSettings:
     def validate(self) -> None:
         """Raise ValueError naming any value out of range (before any work)."""
         checks = [
-            (self.confining_pressure > 0 and math.isfinite(self.confining_pressure),
-             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
-            (0 < self.final_axial_strain <= 0.5,
-             f"final axial strain = {self.final_axial_strain!r} must be in (0, 0.5]"),
-            (0 < self.axial_step <= self.final_axial_strain,
-             f"axial step = {self.axial_step!r} must be in (0, final axial strain]"),
-            (0 < self.min_axial_step <= self.axial_step,
-             f"minimum axial step = {self.min_axial_step!r} must be in (0, axial step]"),
-            (self.max_axial_step is None or self.max_axial_step >= self.axial_step,
-             f"maximum axial step = {self.max_axial_step!r} must be >= axial step"),
+            *load_step_checks(self),
             (self.isotropic_steps >= 1, f"isotropic steps = {self.isotropic_steps} must be >= 1"),
-            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
-            (self.quadrature_degree >= 1,
-             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
             (self.platens in ("smooth", "rough"),
              f"platens = {self.platens!r} must be 'smooth' or 'rough'"),
             (self.write_every >= 0, f"write_every = {self.write_every} must be >= 0"),
-            (self.step_growth >= 1.0, f"step growth = {self.step_growth!r} must be >= 1"),
         ]
         for ok, message in checks:
             if not ok:
