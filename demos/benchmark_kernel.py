@@ -17,8 +17,11 @@ axial step of the drained test). Each is timed stress-only and with the tangent;
 NumPy reference (:mod:`h3d_fenicsx.law.kernel_numpy`, stress only) on the elastic state
 in the same run. Rates use the process CPU time (the kernel is serial), so other jobs
 sharing the cores do not inflate or deflate them; the figure is the median over the
-repetitions. The last line is JSON (``--json`` prints only it): M active updates per
-second and core, and the memory of the state.
+repetitions. Threads (issue 12, item 4): the wall time of the thread-parallel loop over
+the points (``H3DMaterial(threads=True)``, ``NUMBA_NUM_THREADS`` threads) against the
+serial one, on the sliding state with the tangent. The last line is JSON (``--json``
+prints only it): M active updates per second and core, the memory of the state, the
+number of threads and their speed-up.
 
 Usage: python demos/benchmark_kernel.py [--points N] [--repeat R] [--json] [law options]
 """
@@ -31,8 +34,10 @@ import statistics
 import sys
 import time
 
+import numba
 import numpy as np
 
+from h3d_fenicsx.law import kernel as _k
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.kernel_numpy import numpy_update
 from h3d_fenicsx.law.parameters import add_arguments, from_args
@@ -95,7 +100,7 @@ def time_kernel(mat, state, de, n, repeat, tangent):
 def time_numpy(mat, state, de, n, repeat):
     """M active updates / s / core of the NumPy reference, one point at a time."""
     p, o = mat.params, mat.orientations
-    args = (o.mandel_rotations(), o.weights, p.kn, p.kt, p.tan_phi_g, 2 * p.r_g, p.meso_volume0)
+    args = (o.mandel_rotations(), o.weights, p.kn, p.kt, p.tan_phi_g, 2 * p.r_g)
     s = state[0]
     numpy_update(de, s, *args)
 
@@ -123,7 +128,7 @@ def main(argv=None):
     say(f"orientation set {par.orientations!r} -> {mat.orientations.name!r}: {k} meso-structures"
         f" per point, {n} points per call, 1 sub-step, median of {args.repeat}")
     say(f"state: {mat.state_size} doubles = {nbytes / 1024:.1f} KiB per point "
-        f"({(mat.state_size - 7) / k:.2f} doubles per meso-structure; state0 + state1: "
+        f"({(mat.state_size - _k.NX) / k:.2f} doubles per meso-structure; state0 + state1: "
         f"{2 * nbytes / 1024:.1f} KiB)")
     result = {}
     for label, s, de in make_states(mat):
@@ -142,17 +147,26 @@ def main(argv=None):
             rate = time_numpy(mat, s, de, max(1, args.numpy_points), max(1, args.repeat // 2))
             result["numpy_stress"] = rate
             say(f"  numpy stress  : {rate:7.2f} M active updates/s/core")
+    # threads: the same batch, wall time, serial against NUMBA_NUM_THREADS threads
+    s, de = make_states(mat)[1][1:]
+    threaded = H3DMaterial(par, event_mode=True, n_substeps=1, threads=True)
+    walls = [time_kernel(m, s, de, n, args.repeat, True)[1] for m in (mat, threaded)]
+    result["threads"] = numba.get_num_threads()
+    result["threads_speedup"] = walls[1] / walls[0]
+    say(f"\n[threads] sliding state with the tangent, {n} points: {walls[0]:.2f} M/s wall on 1 "
+        f"thread, {walls[1]:.2f} on {result['threads']}: {result['threads_speedup']:.2f}x "
+        "(target >= 1.8x on 2)")
     ratio = result["elastic_stress"] / result["numpy_stress"]
     say("\ntargets (issue 12):")
     for key, target in TARGETS.items():
         value = ratio if key == "numpy_ratio" else result[key]
         say(f"  {key:16s} {value:8.2f} (target >= {target:g}): "
             f"{'met' if value >= target else 'NOT met'}")
-    result.update(doubles_per_meso=(mat.state_size - 7) / k, bytes_per_point=nbytes)
+    result.update(doubles_per_meso=(mat.state_size - _k.NX) / k, bytes_per_point=nbytes)
     out = {key: round(v, 3) if isinstance(v, float) else v for key, v in result.items()}
     print(json.dumps({key: out[key] for key in (
         "elastic_stress", "elastic_tangent", "sliding_stress", "sliding_tangent",
-        "numpy_stress", "doubles_per_meso", "bytes_per_point")}))
+        "numpy_stress", "doubles_per_meso", "bytes_per_point", "threads", "threads_speedup")}))
     sys.stdout.flush()
 
 

@@ -1,4 +1,4 @@
-"""Plane-strain biaxial compression of a 3D-H specimen with a weaker zone (a skeleton).
+"""Plane-strain biaxial compression of a 3D-H specimen with a looser zone.
 
 Run it (inside the image, from the project folder)::
 
@@ -13,14 +13,13 @@ formulation (P2); with ``--D > 0`` the local second-gradient mixed formulation
 (:mod:`h3d_fenicsx.fem.second_gradient`: u P2, v P1, λ DG0; zero double forces on
 the boundary).
 
-The imperfection. The issue asks for a small *looser* zone; that needs a per-point
-initial void ratio, which the kernel does not take yet. Until it does, the zone is
-*weaker* instead: its points start from a pre-sheared state
-(:func:`h3d_fenicsx.point.plane_strain.presheared_state`: drained compression of
-``--weak-prestrain`` along x3, then back to the isotropic p0), in which some
-meso-structures have buckled for good; it carries the same stress, so the initial
-state is in equilibrium, with nearly the same void ratio. The zone is the disc
-``--weak-zone X,Y,R`` (mm), in whole cells.
+The imperfection: a small *looser* zone, ``--imperfection X,Y,R,DE`` (mm; the disc
+of centre (X, Y) and radius R, where e0 is larger by DE), on top of the initial void
+ratio field ``--e0-field`` (default uniform, the parameters' e0; or a seeded random
+field, :mod:`h3d_fenicsx.fem.void_ratio_field`). Every quadrature point starts
+stress-free at its own e0 (alpha0 of eq. 20) and is compressed isotropically to p0 at
+the material point (:mod:`h3d_fenicsx.fem.initial_state`); the looser points compress
+more, at the same stress, so the initial state is in equilibrium.
 
 Writes in ``--output``: ``force_displacement.csv`` (top displacement in mm, platen
 force in N per m of thickness, axial strain, q), ``history.csv`` (every column of
@@ -29,8 +28,12 @@ stress and the law's per-point quantities as cell averages). Exit status 0: done
 1: the run collapsed (outputs kept); 2: a bad input (one line naming it, before any
 work).
 
-Not yet (issue 13, item 4): pictures, the band's width and angle and their comparison
-with the Coulomb, Roscoe and Arthur angles, the mesh study, a measured choice of D.
+Also: ``fields_1.png`` .. ``fields_3.png`` (at a quarter, half and three quarters of
+the final strain) and ``fields_end.png``: maps of the deviatoric strain, void ratio,
+buckled and sliding fractions (cell averages; the band's centre line at the end);
+``band.json``: the band's inclination and width (FWHM of the deviatoric strain across
+it, :mod:`h3d_fenicsx.fem.band`) and the Coulomb, Roscoe and Arthur inclinations from
+the law's mobilised friction and dilatancy angles at the peak (:func:`theory_angles`).
 """
 
 import argparse
@@ -84,10 +87,13 @@ def parse_arguments(argv=None) -> argparse.Namespace:
                         help="largest axial strain increment (%%) [default: 2 x --step]")
     parser.add_argument("--min-step", type=float, default=1e-3,
                         help="smallest axial strain increment before giving up (%%)")
-    parser.add_argument("--weak-zone", default="0,50,8", metavar="X,Y,R",
-                        help="centre and radius (mm) of the weaker zone; 'none': no zone")
-    parser.add_argument("--weak-prestrain", type=float, default=0.1,
-                        help="pre-shear of the weaker zone (%%)")
+    parser.add_argument("--imperfection", default="0,50,8,0.05", metavar="X,Y,R,DE",
+                        help="a looser zone: centre and radius (mm) of the disc where e0 "
+                             "is larger by DE; 'none': no zone")
+    parser.add_argument("--e0-field", default="uniform",
+                        help="initial void ratio field: 'uniform' (the parameters' e0), "
+                             "'uniform:E0', 'disc:X,Y,R,E0' or "
+                             "'random:MEAN,STD,LENGTH[,SEED]' (lengths in mm)")
     parser.add_argument("--write-every", type=int, default=10, help="fields every N steps")
     parser.add_argument("--output", type=Path, default=Path("results/biaxial"),
                         help="results folder")
@@ -106,15 +112,32 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     return args
 
 
-def _weak_zone(text: str):
+def _imperfection(text: str):
     if text.strip().lower() == "none":
         return None
     try:
-        x, y, r = (float(v) for v in text.split(","))
+        x, y, r, de = (float(v) for v in text.split(","))
     except ValueError:
-        raise ValueError(f"weak_zone = {text!r} is not allowed: give X,Y,R in mm, or "
-                         "'none'") from None
-    return x, y, r
+        raise ValueError(f"imperfection = {text!r} is not allowed: give X,Y,R,DE (mm, mm, "
+                         "mm, void ratio), or 'none'") from None
+    return x, y, r, de
+
+
+def _field(args):
+    """e0(x) of the specimen: the --e0-field plus the looser zone of --imperfection."""
+    from h3d_fenicsx.fem.void_ratio_field import parse_field
+
+    base = parse_field(args.e0_field, parameters_from_cli(args).e0)
+    zone = _imperfection(args.imperfection)
+    if zone is None:
+        return base
+    x0, y0, r, de = (zone[0] / 1e3, zone[1] / 1e3, zone[2] / 1e3, zone[3])
+
+    def field(x):
+        inside = (x[:, 0] - x0) ** 2 + (x[:, 1] - y0) ** 2 <= r * r
+        return base(x) + de * inside
+
+    return field
 
 
 def check_arguments(args, comm) -> str | None:
@@ -138,7 +161,6 @@ def check_arguments(args, comm) -> str | None:
         check(args.max_step >= args.step, "max_step", args.max_step, " %", ">= step")
         check(0 < args.min_step <= args.step, "min_step", args.min_step, " %",
               "> 0 and <= step")
-        check(args.weak_prestrain > 0, "weak_prestrain", args.weak_prestrain, " %", "> 0")
         check(args.write_every >= 0, "write_every", args.write_every, "", "an integer >= 0")
         parameters_from_cli(args)
         width, height = args.width, args.height
@@ -149,13 +171,15 @@ def check_arguments(args, comm) -> str | None:
             if dim != 2:
                 raise ValueError(f"mesh = {str(args.mesh)!r} is not allowed: its dimension is "
                                  f"{dim}, the plane-strain specimen needs a 2D mesh")
-        zone = _weak_zone(args.weak_zone)
+        zone = _imperfection(args.imperfection)
         if zone is not None and args.mesh is None:  # a given mesh: checked once read
-            x, y, r = zone
+            x, y, r, de = zone
             if not (r > 0 and 0 <= x <= width and 0 <= y <= height):
-                raise ValueError(f"weak_zone = {args.weak_zone!r} is not allowed: its centre "
-                                 f"must lie in the specimen [0, {width:g}] x [0, {height:g}] "
-                                 "mm and its radius be > 0")
+                raise ValueError(f"imperfection = {args.imperfection!r} is not allowed: its "
+                                 f"centre must lie in the specimen [0, {width:g}] x "
+                                 f"[0, {height:g}] mm and its radius be > 0")
+            check(math.isfinite(de), "imperfection DE", de, "", "finite")
+        _field(args)
         if comm.rank == 0:
             check_writable_folder(args.output, f"output = {str(args.output)!r}")
     except (ValueError, DriverError) as exc:
@@ -163,31 +187,32 @@ def check_arguments(args, comm) -> str | None:
     return next((e for e in comm.allgather(error) if e is not None), None)
 
 
-def picture(points, values, band, path: Path, title: str) -> None:
-    """The deviatoric strain of the cells (at their midpoints) and the band's centre line."""
-    try:
-        import matplotlib
-    except ImportError:
-        return  # the numbers are in band.json
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+#: The maps of the pictures: per-cell quantities of the law, and their labels.
+MAPS = {"deviatoric_strain": "deviatoric strain eps_d", "void_ratio": "void ratio e",
+        "buckled_fraction": "buckled fraction", "sliding_fraction": "sliding fraction"}
+
+
+def pictures(spec, path: Path, title: str, band=None) -> None:
+    """Maps of the deviatoric strain, void ratio, buckled and sliding fractions (cell
+    averages) as one PNG, with the band's centre line if given."""
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(3.6, 6))
-    tri = ax.tripcolor(1e3 * points[:, 0], 1e3 * points[:, 1], values, shading="gouraud")
-    t = np.radians(band.angle_deg)
-    n, d = np.array([-np.sin(t), np.cos(t)]), np.array([np.cos(t), np.sin(t)])
-    line = band.offset * n[:, None] + d[:, None] * np.array([-0.2, 0.2])
-    ax.plot(1e3 * line[0], 1e3 * line[1], "w--", lw=1)
-    ax.set(xlim=(1e3 * points[:, 0].min(), 1e3 * points[:, 0].max()),
-           ylim=(1e3 * points[:, 1].min(), 1e3 * points[:, 1].max()), aspect="equal",
-           xlabel="x1 (mm)", ylabel="x2 (mm)", title=title)
-    fig.colorbar(tri, ax=ax, label="accumulated deviatoric strain")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    from h3d_fenicsx.fem.output import gather_cell_fields
+    from h3d_fenicsx.plotting import plot_cell_fields
+
+    polygons, fields = gather_cell_fields(spec.operator)
+    if spec.comm.rank != 0:
+        return
+    lines = []
+    if band is not None:
+        t = math.radians(band.angle_deg)
+        n, d = np.array([-math.sin(t), math.cos(t)]), np.array([math.cos(t), math.sin(t)])
+        lines = [band.offset * n + np.outer([-0.2, 0.2], d)]
+    plot_cell_fields(path, polygons, {k: fields[k] for k in MAPS}, labels=MAPS, title=title,
+                     lines=lines)
 
 
-def measure(spec, args) -> dict:
+def measure(spec, args) -> tuple[dict, object]:
     """The band of the last committed state (h3d_fenicsx.fem.band)."""
     from h3d_fenicsx.fem.band import deviatoric_strain_cells, measure_band
 
@@ -195,13 +220,30 @@ def measure(spec, args) -> dict:
     # Bins of the mesh size: the side of a right triangle of the mean cell area.
     h = math.sqrt(2.0 * spec.area / len(values))
     band = measure_band(points, values, h)
-    if spec.comm.rank == 0:
-        picture(points, values, band, args.output / "eps_d.png",
-                f"D = {args.D:g} N, {len(values)} cells")
-    return {"D_N": args.D, "nx": args.nx, "cells": int(len(values)),
+    return {"D_N": args.D, "nx": args.nx, "cells": int(len(values)), "h_mm": 1e3 * h,
             "band_angle_deg": band.angle_deg, "band_width_mm": 1e3 * band.width,
             "band_offset_mm": 1e3 * band.offset, "peak_eps_d": band.peak,
-            "median_eps_d": band.base, "band_found": band.found}
+            "median_eps_d": band.base, "band_found": band.found}, band
+
+
+def theory_angles(history, p0: float) -> dict:
+    """Band inclinations (deg from the minor principal stress, x1) of Coulomb 45 + phi/2,
+    Roscoe 45 + psi/2 and Arthur 45 + (phi + psi)/4, from the law's mobilised friction
+    and dilatancy angles at the peak of q (plane strain, compression positive):
+    sin phi = (s1 - s3) / (s1 + s3) = q / (q + 2 p0), and sin psi = -d eps_v / (d eps_1 -
+    d eps_3) = -d eps_v / (2 d eps_a - d eps_v) over the steps on either side of the peak.
+    """
+    import numpy as np
+
+    q, ea, ev = history["q"], history["eps_a"], history["eps_v"]
+    k = int(np.argmax(q))
+    a, b = max(k - 1, 0), min(k + 1, len(q) - 1)
+    phi = math.degrees(math.asin(q[k] / (q[k] + 2.0 * p0)))
+    de1, dev = ea[b] - ea[a], ev[b] - ev[a]
+    psi = math.degrees(math.asin(max(-1.0, min(1.0, -dev / (2.0 * de1 - dev))))) \
+        if de1 > 0 else float("nan")
+    return {"phi_peak_deg": phi, "psi_peak_deg": psi, "coulomb_deg": 45 + phi / 2,
+            "roscoe_deg": 45 + psi / 2, "arthur_deg": 45 + (phi + psi) / 4}
 
 
 def main(argv=None) -> int:
@@ -220,19 +262,16 @@ def main(argv=None) -> int:
     import numpy as np
 
     from h3d_fenicsx.fem import biaxial
+    from h3d_fenicsx.fem.initial_state import preloaded_states
     from h3d_fenicsx.fem.output import FieldWriter
     from h3d_fenicsx.fem.solver import StepFailure
     from h3d_fenicsx.law.h3d import H3DMaterial
-    from h3d_fenicsx.point.drivers import isotropic_compression
-    from h3d_fenicsx.point.plane_strain import presheared_state
 
     t0 = time.perf_counter()
     p0 = args.p0 * 1e3
     material = H3DMaterial(parameters_from_cli(args))
-    iso = isotropic_compression(material, p0, 20, axis="x2")
-    zone = _weak_zone(args.weak_zone)
-    weak = (presheared_state(material, iso.state, p0, args.weak_prestrain / 100,
-                             strain=iso.end_strain) if zone is not None else None)
+    field = _field(args)
+    zone = _imperfection(args.imperfection)
     mesh, width, height = None, args.width / 1e3, args.height / 1e3
     if args.mesh is not None:
         mesh, width, height = biaxial.read_rectangle(args.mesh, comm)
@@ -243,18 +282,19 @@ def main(argv=None) -> int:
         min_axial_step=args.min_step / 100, step_growth=1.5, D=args.D, penalty=args.penalty)
 
     def initial_state(spec):
-        states = np.repeat(iso.state, spec.operator.n_points, axis=0)
+        states = preloaded_states(spec.operator, field, p0, 20, axis="x2")
+        e0 = material.initial_void_ratio(states)[: spec.operator.n_owned_points]
         if zone is not None:
-            x, y, r = (v / 1e3 for v in zone)
-            inside = spec.points_in_disc((x, y), r)
-            n_weak = comm.allreduce(int(inside[: spec.operator.n_owned_points].sum()))
-            if n_weak == 0:
-                raise ValueError(f"weak_zone = {args.weak_zone!r} holds no cell midpoint of "
-                                 "the mesh: make it larger or refine the mesh")
-            states[inside] = weak[0]
-            buckled = material.quantities(weak)["buckled_fraction"][0]
-            log(f"weaker zone: {n_weak} points, {100 * buckled:.1f} % of their "
-                "meso-structures buckled by the pre-shear")
+            x = spec.operator.point_coordinates()[: spec.operator.n_owned_points]
+            x0, y0, r = (v / 1e3 for v in zone[:3])
+            inside = (x[:, 0] - x0) ** 2 + (x[:, 1] - y0) ** 2 <= r * r
+            n_loose = comm.allreduce(int(inside.sum()))
+            if n_loose == 0:
+                raise ValueError(f"imperfection = {args.imperfection!r} holds no quadrature "
+                                 "point of the mesh: make it larger or refine the mesh")
+            log(f"looser zone: {n_loose} points at e0 + {zone[3]:g}")
+        lo, hi = comm.allreduce(e0.min(), op=MPI.MIN), comm.allreduce(e0.max(), op=MPI.MAX)
+        log(f"initial void ratio from {lo:.4f} to {hi:.4f} ({args.e0_field})")
         cells = spec.mesh.topology.index_map(2).size_global
         points = comm.allreduce(spec.operator.n_owned_points)
         how = f"second gradient D = {args.D:g} N" if spec.mixed else "plain (D = 0)"
@@ -263,7 +303,7 @@ def main(argv=None) -> int:
         return states
 
     out = args.output
-    state = {"writer": None, "u": None, "rows": 0}
+    state = {"writer": None, "u": None, "rows": 0, "next_picture": 0}
 
     def on_row(row, spec):
         if state["writer"] is None:
@@ -273,6 +313,12 @@ def main(argv=None) -> int:
         step = int(row["step"])
         if step == 0 or (args.write_every and step % args.write_every == 0):
             write_fields(spec, row)
+        # pictures at a quarter, half and three quarters of the final strain
+        frac = row["eps_a"] / settings.final_axial_strain
+        while state["next_picture"] < 3 and frac >= (state["next_picture"] + 1) / 4 - 1e-9:
+            state["next_picture"] += 1
+            pictures(spec, out / f"fields_{state['next_picture']}.png",
+                     f"eps_a = {100 * row['eps_a']:.2f} %, q = {row['q'] / 1e3:.0f} kPa")
 
     def write_fields(spec, row):
         if spec.mixed:
@@ -286,8 +332,11 @@ def main(argv=None) -> int:
     except StepFailure as exc:
         log(f"the run collapsed: {exc}")
         history, spec, status = exc.history, exc.specimen, 1
-    except ValueError as exc:
+    except ValueError as exc:  # e.g. an e0 field outside the domain (checked collectively)
         log(f"error: {exc}")
+        from petsc4py import PETSc
+
+        PETSc.Options()["options_left"] = "0"  # the solver never ran: no "Option left" lines
         return 2
     if spec is not None and state["writer"] is not None:
         write_fields(spec, {"eps_a": history["eps_a"][-1]})
@@ -297,13 +346,21 @@ def main(argv=None) -> int:
     fd = {"top_displacement_mm": 1e3 * history["top_displacement"],
           "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
     biaxial.write_csv(out / "force_displacement.csv", fd, comm)
-    band = measure(spec, args)
+    band, line = measure(spec, args)
+    angles = theory_angles(history, p0)
+    band.update(angles)
+    pictures(spec, out / "fields_end.png",
+             f"eps_a = {100 * history['eps_a'][-1]:.2f} %, D = {args.D:g} N", band=line)
     if comm.rank == 0:
         (out / "band.json").write_text(json.dumps(band, indent=2) + "\n")
     what = "band" if band["band_found"] else "no clear band; the sharpest line"
-    log(f"{what}: angle {band['band_angle_deg']:.0f} deg from the x1 axis, width (FWHM of "
-        f"eps_d) {band['band_width_mm']:.1f} mm, peak eps_d {band['peak_eps_d']:.4f} over "
-        f"a median {band['median_eps_d']:.4f}")
+    incl = min(band["band_angle_deg"], 180.0 - band["band_angle_deg"])
+    log(f"{what}: inclination {incl:.0f} deg from the x1 axis, width (FWHM of eps_d) "
+        f"{band['band_width_mm']:.1f} mm, peak eps_d {band['peak_eps_d']:.4f} over a median "
+        f"{band['median_eps_d']:.4f}")
+    log(f"at the peak: phi {angles['phi_peak_deg']:.1f} deg, psi {angles['psi_peak_deg']:.1f} "
+        f"deg: Coulomb {angles['coulomb_deg']:.1f}, Roscoe {angles['roscoe_deg']:.1f}, Arthur "
+        f"{angles['arthur_deg']:.1f} deg")
     k = int(np.argmax(history["q"]))
     log(f"peak q {history['q'][k] / 1e3:.1f} kPa at eps_a {100 * history['eps_a'][k]:.2f} %, "
         f"last {history['q'][-1] / 1e3:.1f} kPa at {100 * history['eps_a'][-1]:.2f} %; "

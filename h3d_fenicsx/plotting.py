@@ -110,3 +110,46 @@ def _finish(fig, axes, path: Path, title: str | None) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_cell_fields(path, polygons: np.ndarray, fields: Mapping[str, np.ndarray],
+                     labels: Mapping[str, str] | None = None, title: str | None = None,
+                     lines: Sequence[np.ndarray] = ()) -> Path:
+    """Save side-by-side maps of cell fields of a 2D mesh as a PNG.
+
+    Args:
+        path: The PNG file.
+        polygons: ``[n_cells, n_vertices, 2]`` cell vertices (m; plotted in mm).
+        fields: ``name -> [n_cells]`` values, one panel each, in this order.
+        labels: Colour-bar labels by name (default the name).
+        title: Figure title.
+        lines: Polylines ``[n, 2]`` (m) drawn over every panel (e.g. a band's centre line).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    mm = 1e3 * np.asarray(polygons)
+    lo, hi = mm.reshape(-1, 2).min(axis=0), mm.reshape(-1, 2).max(axis=0)
+    aspect = (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-12)
+    n = len(fields)
+    fig, axes = plt.subplots(1, n, figsize=(2.6 * n + 0.6, min(2.6 * aspect + 1.0, 9.0)),
+                             squeeze=False)
+    for ax, (name, values) in zip(axes[0], fields.items(), strict=True):
+        pc = PolyCollection(mm, array=np.asarray(values), cmap="viridis", edgecolors="face",
+                            linewidths=0.1)
+        ax.add_collection(pc)
+        for line in lines:
+            ax.plot(1e3 * line[:, 0], 1e3 * line[:, 1], "w--", lw=0.8)
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x1 (mm)")
+        ax.set_title((labels or {}).get(name, name), fontsize=9)
+        fig.colorbar(pc, ax=ax, shrink=0.8)
+    axes[0][0].set_ylabel("x2 (mm)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -74,7 +74,9 @@ def _demo(tmp_path, *args, timeout=300):
 @pytest.mark.parametrize("args, message", [
     (["--D", "-1"], "D = -1.0 N is not allowed"),
     (["--mesh", str(MESHES / "cylinder_n2.msh")], "its dimension is 3"),
-    (["--weak-zone", "60,50,5"], "weak_zone = '60,50,5' is not allowed"),
+    (["--imperfection", "60,50,5,0.05"], "imperfection = '60,50,5,0.05' is not allowed"),
+    (["--e0-field", "random:0.6"], "e0 field = 'random:0.6' is not allowed"),
+    (["--imperfection", "0,50,8,0.7"], "at the point ("),
     (["--p0", "0"], "p0 = 0.0 kPa"),
 ])
 def test_demo_rejects_bad_input(tmp_path, args, message):

@@ -433,7 +433,7 @@ def test_numpy_reference_agrees_through_buckling():
     s = preload(mat)
     p = PAR
     args = (mat.orientations.mandel_rotations(), mat.orientations.weights, p.kn, p.kt,
-            p.tan_phi_g, 2 * p.r_g, p.meso_volume0)
+            p.tan_phi_g, 2 * p.r_g)
     sn = s[0].copy()
     for _ in range(40):
         st, _, s = step(mat, s, shear(-2e-4))
@@ -577,3 +577,34 @@ def test_quantities_follow_the_meso_state(name, buckling):
         np.testing.assert_allclose(q[key], value, rtol=1e-12, err_msg=key)
     assert np.all(expected["buckled_fraction"] > 0) and np.all(expected["flagged_fraction"] > 0)
     assert np.all(expected["sliding_fraction"] > 0)
+
+
+@pytest.mark.parametrize("general", [False, True])
+def test_threaded_update_is_bitwise_the_serial_one(general):
+    # issue 12, item 4: the thread-parallel loop over points computes every point with the
+    # same code, so stress, tangent and state are bitwise equal (and stay so with events)
+    mats = [material("turned:6x6x8", event_mode=True, threads=t) for t in (False, True)]
+    for m in mats:
+        m._general_kernel = general
+    s = [np.repeat(preload(mats[0]), 5, axis=0) for _ in mats]
+    de = np.array([shear(-2e-4 * (1 + 0.1 * i), 0.3 + 0.02 * i) for i in range(5)])
+    for _ in range(25):
+        out = [step(m, si, de, tangent=True) for m, si in zip(mats, s, strict=True)]
+        for a, b in zip(out[0], out[1], strict=True):
+            np.testing.assert_array_equal(a, b)
+        s = [o[2] for o in out]
+        assert mats[0].commit_events(s[0]) == mats[1].commit_events(s[1])
+    assert mats[0].quantities(s[0])["buckled_fraction"].min() > 0
+
+
+def test_deviatoric_strain_quantity():
+    # eps_d = sqrt(2/3 e:e): the axial strain of an isochoric triaxial strain, and
+    # 2/sqrt(3) times the tensor shear strain; a volumetric strain adds nothing
+    mat = material("turned:6x6x8")
+    s = mat.initial_state(3)
+    a, g = 0.02, 0.01
+    s[0, 1:7] = [-a, a / 2, a / 2, 0, 0, 0]
+    s[1, 1:7] = [0, 0, 0, 0, 0, math.sqrt(2) * g]
+    s[2, 1:7] = [-a + 0.01, a / 2 + 0.01, a / 2 + 0.01, 0, 0, 0]
+    ed = mat.quantities(s)["deviatoric_strain"]
+    np.testing.assert_allclose(ed, [a, 2 * g / math.sqrt(3), a], rtol=1e-14)

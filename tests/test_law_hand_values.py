@@ -91,7 +91,7 @@ def one_meso(frame, params=PAR, **kw):
     return H3DMaterial(params, oset, n_substeps=1, **kw)
 
 
-def make_state(br, hex_a, hex_b, eps_v=0.0, strain=None, status=0):
+def make_state(br, hex_a, hex_b, eps_v=0.0, strain=None, status=0, params=PAR):
     """State of one point with one meso-structure (layout: kernel module docstring).
 
     ``hex_a = (d1, alpha1, T1)``, ``hex_b = (d3, alpha2, T3)``, branch vector
@@ -99,6 +99,7 @@ def make_state(br, hex_a, hex_b, eps_v=0.0, strain=None, status=0):
     """
     s = np.zeros((1, K.NX + K.NF))
     s[0, 0] = eps_v
+    s[0, K.E0], s[0, K.V0] = params.e0, params.meso_volume0
     if strain is not None:
         s[0, 1:7] = strain
     m = s[0, K.NX:]

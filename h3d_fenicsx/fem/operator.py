@@ -308,3 +308,17 @@ class MaterialOperator:
     def quantities(self) -> dict[str, np.ndarray]:
         """Per-point quantities of the committed state, ``name -> [n_points]``."""
         return self.material.quantities(self.state0)
+
+    def point_coordinates(self) -> np.ndarray:
+        """Physical coordinates ``[n_points, 3]`` of the local points (owned, then ghost),
+        in the order of the state arrays (cell by cell); z = 0 on 2D meshes."""
+        msh = self.mesh
+        cmap = msh.topology.index_map(msh.topology.dim)
+        cells = np.arange(cmap.size_local + cmap.num_ghosts, dtype=np.int32)
+        points = self.stress_space.element.interpolation_points
+        expr = fem.Expression(ufl.SpatialCoordinate(msh), points)
+        gdim = msh.geometry.dim
+        x = expr.eval(msh, cells).reshape(len(cells) * points.shape[0], gdim)
+        out = np.zeros((x.shape[0], 3))
+        out[:, :gdim] = x
+        return out

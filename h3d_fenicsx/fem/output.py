@@ -177,3 +177,41 @@ def rank0_print(comm=MPI.COMM_WORLD):
             print(*args, **kwargs, flush=True)
 
     return _print
+
+
+def quadrature_weights(operator) -> np.ndarray:
+    """The reference weights of the operator's quadrature rule (basix's default one)."""
+    cell = basix.CellType[operator.mesh.topology.cell_name()]
+    _, weights = basix.make_quadrature(cell, operator.dx.metadata()["quadrature_degree"])
+    return weights
+
+
+def gather_cell_fields(operator, extra: dict[str, np.ndarray] | None = None):
+    """Cell polygons and cell averages of the law's quantities, gathered on rank 0.
+
+    Args:
+        operator: A 2D :class:`~h3d_fenicsx.fem.operator.MaterialOperator`.
+        extra: More per-point fields ``name -> [n_points]`` (local points).
+
+    Returns:
+        On rank 0 ``(polygons [n_cells, n_vertices, 2] in m, {name: [n_cells]})`` over
+        the owned cells of all ranks; ``(None, None)`` on the other ranks.
+    """
+    msh = operator.mesh
+    n_owned = msh.topology.index_map(msh.topology.dim).size_local
+    nodes = msh.geometry.dofmap[:n_owned]
+    n_vertices = 4 if msh.topology.cell_name() == "quadrilateral" else 3
+    poly = msh.geometry.x[nodes[:, :n_vertices], :2]
+    if n_vertices == 4:  # dolfinx's quadrilateral node order is tensor-product: make a loop
+        poly = poly[:, [0, 1, 3, 2]]
+    fields = dict(operator.quantities())
+    fields.update(extra or {})
+    w = quadrature_weights(operator)
+    npc = operator.points_per_cell
+    local = {k: cell_averages(np.asarray(v)[: n_owned * npc], npc, w) for k, v in fields.items()}
+    polys = msh.comm.gather(poly, root=0)
+    values = msh.comm.gather(local, root=0)
+    if msh.comm.rank != 0:
+        return None, None
+    return (np.concatenate(polys),
+            {k: np.concatenate([v[k] for v in values]) for k in local})

@@ -30,7 +30,14 @@ import numpy as np
 from h3d_fenicsx.law import kernel as _k
 from h3d_fenicsx.law.material import Material, check_update_arrays
 from h3d_fenicsx.law.orientations import OrientationSet, axisymmetric_projection, orientation_set
-from h3d_fenicsx.law.parameters import H3DParameters
+from h3d_fenicsx.law.parameters import E0_MAX, E0_MIN, H3DParameters, e0_to_alpha0, meso_volume
+
+
+def _deviatoric(strain: np.ndarray) -> np.ndarray:
+    """eps_d = sqrt(2/3 e : e) of Mandel strains ``[n, 6]`` (e the deviator)."""
+    dev = strain.copy()
+    dev[:, :3] -= strain[:, :3].mean(axis=1, keepdims=True)
+    return np.sqrt(2.0 / 3.0 * np.einsum("ij,ij->i", dev, dev))
 
 
 class H3DMaterial(Material):
@@ -43,6 +50,10 @@ class H3DMaterial(Material):
         n_substeps: Equal sub-steps per step (attribute, fixed by the caller for a step);
             default ``params.substeps``.
         event_tol: Relative band of the opening criterion.
+        threads: Spread the points of an update over ``NUMBA_NUM_THREADS`` threads
+            (attribute; for batches of material points; bitwise the same results). Off by
+            default: the FE runs one thread per MPI rank, and the calibration tool one per
+            worker process.
 
     Raises:
         ValueError: a symmetry-reduced orientation set with the literal localisation
@@ -52,6 +63,7 @@ class H3DMaterial(Material):
     quantity_names = (
         "void_ratio",
         "volumetric_strain",
+        "deviatoric_strain",
         "buckled_fraction",
         "sliding_fraction",
         "flagged_fraction",
@@ -66,6 +78,7 @@ class H3DMaterial(Material):
         event_mode: bool = True,
         n_substeps: int | None = None,
         event_tol: float = 1e-12,
+        threads: bool = False,
     ):
         if not isinstance(params, H3DParameters):
             raise TypeError("params must be an H3DParameters")
@@ -82,31 +95,67 @@ class H3DMaterial(Material):
         self.event_mode = bool(event_mode)
         self.n_substeps = params.substeps if n_substeps is None else n_substeps
         self.event_tol = float(event_tol)
+        self.threads = bool(threads)
         self.state_size = _k.NX + _k.NF * oset.size
         self.state_layout = _k.STATE_LAYOUT
         self._rot = oset.mandel_rotations()
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))
         self._two_r = 2.0 * params.r_g
-        self._v0 = params.meso_volume0
         self._axi = axisymmetric_projection() if oset.axisymmetric else None
         # The general kernel handles both localisations; the normal projection has a
         # faster one (same algorithm). Tests switch this to cross-check the two.
         self._general_kernel = False
 
     # -- state ----------------------------------------------------------------------------
-    def initial_state(self, n: int) -> np.ndarray:
-        """Stress-free meso-structures: d = 2 r_g, alpha = alpha0, T = 0 (H3D-NOTES §4)."""
-        a0 = math.radians(self.params.alpha0)
-        s, c = math.sin(a0), math.cos(a0)
+    def initial_state(self, n: int, e0=None) -> np.ndarray:
+        """Stress-free meso-structures: d = 2 r_g, alpha = alpha0, T = 0 (H3D-NOTES §4).
+
+        Args:
+            n: Number of points.
+            e0: ``None`` (every point at the parameters' e0: the published law), or one
+                initial void ratio per point (``[n]``, a void-ratio field): each point
+                then starts at its own alpha0 (eq. 20) and V_d12(alpha0) (eq. 18).
+
+        Raises:
+            ValueError: an e0 outside the domain of eq. (20), naming the first such
+                point and its value (never clipped).
+        """
+        if e0 is None:
+            return self._initial_states(n, [self.params.e0], [self.params.alpha0],
+                                        np.zeros(n, dtype=np.int64))
+        e0 = np.asarray(e0, dtype=np.float64)
+        if e0.shape != (n,):
+            raise ValueError(f"e0 has shape {e0.shape}, expected ({n},): one per point")
+        values, index = np.unique(e0, return_inverse=True)
+        bad = ~np.isfinite(values) | (values < E0_MIN) | (values > E0_MAX)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad[index])[0])
+            raise ValueError(f"e0 = {float(e0[i])!r} at point {i} is not allowed: it must be "
+                             f"in [{E0_MIN:.5f}, {E0_MAX:.5f}] (eq. 20)")
+        alphas = [e0_to_alpha0(v) for v in values]
+        return self._initial_states(n, values, alphas, index)
+
+    def _initial_states(self, n, e0s, alphas, index) -> np.ndarray:
         tr = self._two_r
-        meso = np.zeros(_k.NF)
-        meso[[_k.L1, _k.L2, _k.L3]] = tr * (1.0 + 2.0 * c), 2.0 * tr * s, 2.0 * tr * s
-        meso[[_k.D1, _k.SA, _k.CA]] = tr, s, c
-        meso[[_k.D3, _k.SB, _k.CB]] = tr, s, c
-        state = np.zeros((n, self.state_size))
-        state[:, _k.NX:] = np.tile(meso, self.orientations.size)
+        state = np.empty((n, self.state_size))
+        state[:, : _k.NX] = 0.0
+        for j, (e0, alpha0) in enumerate(zip(e0s, alphas, strict=True)):
+            a0 = math.radians(alpha0)
+            s, c = math.sin(a0), math.cos(a0)
+            meso = np.zeros(_k.NF)
+            meso[[_k.L1, _k.L2, _k.L3]] = tr * (1.0 + 2.0 * c), 2.0 * tr * s, 2.0 * tr * s
+            meso[[_k.D1, _k.SA, _k.CA]] = tr, s, c
+            meso[[_k.D3, _k.SB, _k.CB]] = tr, s, c
+            rows = index == j
+            state[rows, _k.E0] = e0
+            state[rows, _k.V0] = meso_volume(self.params.r_g, alpha0)
+            state[rows, _k.NX:] = np.tile(meso, self.orientations.size)
         return state
+
+    def initial_void_ratio(self, state: np.ndarray) -> np.ndarray:
+        """The initial void ratio of each point of ``state`` (``[n]``)."""
+        return np.array(state[:, _k.E0])
 
     def _meso(self, state: np.ndarray) -> np.ndarray:
         return state[:, _k.NX:].reshape(state.shape[0], self.orientations.size, _k.NF)
@@ -124,14 +173,16 @@ class H3DMaterial(Material):
             self._check_axisymmetric(deps)
         p = self.params
         t = tangent if with_tangent else self._dummy_tangent
-        common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, self._v0, int(nsub),
+        common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, int(nsub),
                   with_tangent, self.event_mode)
         if p.localisation == "normal" and not self._general_kernel:
-            _k.update_kernel_normal(deps, state0, stress, t, state1, *common,
-                                    p.buckling == "hexagon", self.event_tol)
+            kernel = _k.update_kernel_normal_threads if self.threads else _k.update_kernel_normal
+            kernel(deps, state0, stress, t, state1, *common, p.buckling == "hexagon",
+                   self.event_tol)
         else:
-            _k.update_kernel(deps, state0, stress, t, state1, *common,
-                             p.localisation == "literal", p.buckling == "hexagon", self.event_tol)
+            kernel = _k.update_kernel_threads if self.threads else _k.update_kernel
+            kernel(deps, state0, stress, t, state1, *common, p.localisation == "literal",
+                   p.buckling == "hexagon", self.event_tol)
         if self._axi is not None:
             # one-theta set: average the global stress over theta (rotations about x1)
             stress[:] = stress @ self._axi.T
@@ -154,7 +205,7 @@ class H3DMaterial(Material):
         if state.ndim != 2 or state.shape[1] != self.state_size:
             raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
         out = np.empty((state.shape[0], 6))
-        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, self._v0, out)
+        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out)
         return out if self._axi is None else out @ self._axi.T
 
     def meso_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
@@ -190,8 +241,11 @@ class H3DMaterial(Material):
     def quantities(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """Per-point outputs.
 
-        ``void_ratio`` e = (1 + e0) J - 1, J = exp(-eps_v) (H3D-NOTES §3);
+        ``void_ratio`` e = (1 + e0) J - 1, J = exp(-eps_v) (H3D-NOTES §3), e0 of the
+        point;
         ``volumetric_strain`` the trace of the total strain, tension positive (= -eps_v);
+        ``deviatoric_strain`` eps_d = sqrt(2/3 e : e), e the deviator of the total strain
+        (the accumulated shear of a band);
         ``buckled_fraction`` weighted fraction of buckled hexagons (= of meso-structures
         with ``meso`` buckling); ``sliding_fraction`` weighted fraction of meso-structures
         with a sliding hexagon in the last sub-step of the last call (in a load step with
@@ -207,8 +261,9 @@ class H3DMaterial(Material):
         stats = np.empty((state.shape[0], 5))
         _k.fractions_kernel(state, self._w, self.orientations.swaps_ab, stats)
         return {
-            "void_ratio": (1.0 + self.params.e0) * np.exp(-eps_v) - 1.0,
+            "void_ratio": (1.0 + state[:, _k.E0]) * np.exp(-eps_v) - 1.0,
             "volumetric_strain": -eps_v,
+            "deviatoric_strain": _deviatoric(state[:, 1:7]),
             "buckled_fraction": stats[:, 0],
             "sliding_fraction": stats[:, 1],
             "flagged_fraction": stats[:, 2],

@@ -17,6 +17,9 @@ increment, which equals the FE tangent because the two sign changes cancel.
 State layout per point (float64, contiguous):
     ``[0]`` eps_v, the sum of the compression-positive volumetric increments,
     ``[1:7]`` total strain (Mandel, tension positive, the sum of the increments),
+    ``[7]`` the point's initial void ratio e0 and ``[8]`` its initial meso-structure
+    volume V_d12(alpha0) (eq. 18), so that the initial state may vary from point to
+    point (a void-ratio field); both are constants of the point, copied unchanged,
     then ``NF = 12`` doubles per meso-structure k at ``NX + NF k``:
     ``l1 l2 l3`` (branch vector along n, t, w), ``d1 sA cA T1`` (hexagon A: distance
     of contact 1, sin/cos of its opening angle alpha1, tangential force of contact 1),
@@ -54,9 +57,9 @@ its 6 derivatives with respect to the step's compression-positive Mandel increme
 propagated through each sub-step along the branch taken (elastic or plastic, xi
 fixed) by the implicit function theorem on (9c) (:func:`_hex_dir`), including the
 dependence of dl_i on the current l_i, then through the meso-stress (17), the average
-(16) and the volume V_m = V_d12(alpha0) J, J = exp(-eps_v): d(1/V_m)/d ec_q = 1/V_m for
-q < 3. It is the exact derivative of the
-returned stress within a regime (fixed sliding and buckling pattern). The fast kernel of
+(16) and the volume V_m = V0 J (V0 = V_d12(alpha0) of the point), J = exp(-eps_v):
+d(1/V_m)/d ec_q = 1/V_m for q < 3. It is the exact derivative of the returned stress
+within a regime (fixed sliding and buckling pattern). The fast kernel of
 the normal projection, :func:`update_kernel_normal`, carries the same derivatives as
 scalars with respect to the local normal strains (see there); the general
 :func:`update_kernel` carries six per variable. Both give the same numbers.
@@ -73,8 +76,10 @@ import math
 import numba
 import numpy as np
 
-#: Per-point extra doubles before the meso-structures: eps_v, total strain (6).
-NX = 7
+#: Per-point extra doubles before the meso-structures: eps_v, total strain (6), e0, V0.
+NX = 9
+#: Offsets of the point's initial void ratio and initial meso-structure volume.
+E0, V0 = 7, 8
 #: Doubles of state per meso-structure.
 NF = 12
 #: Field offsets within a meso-structure.
@@ -82,7 +87,8 @@ L1, L2, L3, D1, SA, CA, T1, D3, SB, CB, T3, ST = range(12)
 #: Status bits.
 BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B, SLIDE_A, SLIDE_B = 1, 2, 4, 8, 16, 32
 #: Version of the state layout above (checkpoints record it and refuse another).
-STATE_LAYOUT = "h3d-v1: NX=7 (eps_v, strain), NF=12 (l1 l2 l3 d1 sA cA T1 d3 sB cB T3 status)"
+STATE_LAYOUT = ("h3d-v2: NX=9 (eps_v, strain, e0, V0), "
+                "NF=12 (l1 l2 l3 d1 sA cA T1 d3 sB cB T3 status)")
 
 _SQRT1_2 = 1.0 / math.sqrt(2.0)
 _JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -323,9 +329,8 @@ def _store(state1, p, b, l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3, st):
     state1[p, b + ST] = float(st)
 
 
-@numba.njit(**_JIT)
-def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r, v0,
-                  nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol):
+def _update_general(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
+                    nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol):
     """Integrate one step for every point; see the module docstring.
 
     Args:
@@ -335,7 +340,6 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
         tangent: ``[n, 6, 6]`` output d stress / d deps (or a dummy if not with_tangent).
         rot: ``[K, 6, 6]`` Mandel rotations of the orientation set; weights: ``[K]``.
         kn, kt, mu, two_r: contact stiffnesses, tan(phi_g), 2 r_g.
-        v0: V_d12(alpha0), eq. (18).
         nsub: equal sub-steps of the step (fixed by the caller).
         event_mode: flag openings instead of buckling (buckled set of state0 frozen).
         literal: literal eq. (6) instead of the normal projection.
@@ -345,18 +349,18 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
     n = deps.shape[0]
     nk = weights.shape[0]
     m = state0.shape[1]
-    ec = np.zeros(6)
-    sig = np.zeros(6)
-    tan = np.zeros((6, 6))
-    w = np.zeros((14, 6))
-    dsa1 = np.zeros(6)
-    dsa2 = np.zeros(6)
-    dsb2 = np.zeros(6)
-    de = np.zeros((6, 6))
-    e = np.zeros(6)
     inv_nsub = 1.0 / nsub
     open_tol = -event_tol * two_r
-    for p in range(n):
+    for p in numba.prange(n):  # points are independent (threads: see update_kernel_threads)
+        ec = np.zeros(6)
+        sig = np.zeros(6)
+        tan = np.zeros((6, 6))
+        w = np.zeros((14, 6))
+        dsa1 = np.zeros(6)
+        dsa2 = np.zeros(6)
+        dsb2 = np.zeros(6)
+        de = np.zeros((6, 6))
+        e = np.zeros(6)
         for j in range(6):
             ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
             sig[j] = 0.0
@@ -484,12 +488,12 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
                     r2 = wk * rot[k, 2, j]
                     for q in range(6):
                         tan[j, q] += r0 * dsa1[q] + r1 * dsa2[q] + r2 * dsb2[q]
-        # volume: V_m = V_d12(alpha0) J, J = exp(-eps_v), eps_v compression positive
+        # volume: V_m = V0 J, J = exp(-eps_v), eps_v compression positive
         eps_v = state0[p, 0] + ec[0] + ec[1] + ec[2]
         state1[p, 0] = eps_v
         for j in range(6):
             state1[p, 1 + j] = state0[p, 1 + j] + deps[p, j]
-        inv_vm = math.exp(eps_v) / v0
+        inv_vm = math.exp(eps_v) / state0[p, V0]
         for j in range(6):
             sc = sig[j] * inv_vm
             stress[p, j] = to_meso_sign(sc)  # sign conversion: exit
@@ -500,7 +504,7 @@ def update_kernel(deps, state0, stress, tangent, state1, rot, weights, kn, kt, m
 
 
 @numba.njit(**_JIT)
-def stress_kernel(state, rot, weights, kn, two_r, v0, stress):
+def stress_kernel(state, rot, weights, kn, two_r, stress):
     """Stress (Mandel, tension positive) carried by ``state``: eqs. (17), (16)."""
     n = state.shape[0]
     nk = weights.shape[0]
@@ -524,7 +528,7 @@ def stress_kernel(state, rot, weights, kn, two_r, v0, stress):
             wk = weights[k]
             for j in range(6):
                 sg[j] += wk * (rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3)
-        inv_vm = math.exp(state[p, 0]) / v0
+        inv_vm = math.exp(state[p, 0]) / state[p, V0]
         for j in range(6):
             stress[p, j] = to_meso_sign(sg[j] * inv_vm)
 
@@ -632,18 +636,17 @@ def _stress_dir(l1, d1, s, c, t1, kn, two_r, dl1_, dd1, dsk, dck, dt1):
     return g1, g2
 
 
-@numba.njit(**_JIT)
-def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
-                         v0, nsub, with_tangent, event_mode, hexagon_wise, event_tol):
+def _update_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
+                   nsub, with_tangent, event_mode, hexagon_wise, event_tol):
     """:func:`update_kernel` for the normal projection (same arguments but ``literal``)."""
     n = deps.shape[0]
     nk = weights.shape[0]
-    sig = np.zeros(6)
-    tan = np.zeros((6, 6))
-    ec = np.zeros(6)
     inv_nsub = 1.0 / nsub
     open_tol = -event_tol * two_r
-    for p in range(n):
+    for p in numba.prange(n):  # points are independent (threads: see update_kernel_threads)
+        sig = np.zeros(6)
+        tan = np.zeros((6, 6))
+        ec = np.zeros(6)
         for j in range(6):
             ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
             sig[j] = 0.0
@@ -780,12 +783,12 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                     h2 = g20 * r0 + g22 * r2
                     for j in range(6):
                         tan[j, q] += rot[k, 0, j] * h0 + rot[k, 1, j] * h1 + rot[k, 2, j] * h2
-        # volume: V_m = V_d12(alpha0) J, J = exp(-eps_v), eps_v compression positive
+        # volume: V_m = V0 J, J = exp(-eps_v), eps_v compression positive
         eps_v = state0[p, 0] + ec[0] + ec[1] + ec[2]
         state1[p, 0] = eps_v
         for j in range(6):
             state1[p, 1 + j] = state0[p, 1 + j] + deps[p, j]
-        inv_vm = math.exp(eps_v) / v0
+        inv_vm = math.exp(eps_v) / state0[p, V0]
         for j in range(6):
             sc = sig[j] * inv_vm
             stress[p, j] = to_meso_sign(sc)  # sign conversion: exit
@@ -793,3 +796,13 @@ def update_kernel_normal(deps, state0, stress, tangent, state1, rot, weights, kn
                 for q in range(6):
                     # d(-sc)/d(-ec) = d sc / d ec; d(1/V_m)/d ec_q = 1/V_m (q < 3)
                     tangent[p, j, q] = tan[j, q] * inv_vm + (sc if q < 3 else 0.0)
+
+
+# One body, two compilations: serial (the FE: one thread per rank) and thread-parallel
+# over points (material-point batches; NUMBA_NUM_THREADS threads). In the serial one
+# prange is range. Every point is computed by the same code in either, so the results
+# are bitwise equal.
+update_kernel = numba.njit(**_JIT)(_update_general)
+update_kernel_normal = numba.njit(**_JIT)(_update_normal)
+update_kernel_threads = numba.njit(parallel=True, **_JIT)(_update_general)
+update_kernel_normal_threads = numba.njit(parallel=True, **_JIT)(_update_normal)

@@ -75,7 +75,7 @@ def _meso_stress(l1, d1, s, c, t1, kn, two_r):
             4.0 * n1 * d1 * s * s - 4.0 * t1 * d1 * c * s)  # eq. (17)
 
 
-def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, v0, nsub=1, event_mode=True,
+def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, nsub=1, event_mode=True,
                  hexagon_wise=False, event_tol=1e-12):
     """One step of one point: returns ``(stress[6], state1[m])`` (tension-positive stress).
 
@@ -135,4 +135,4 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, v0, nsub=1, even
     eps_v = state0[0] + ec[:3].sum()
     state1[0] = eps_v
     state1[1:7] = state0[1:7] + deps
-    return -sig * np.exp(eps_v) / v0, state1
+    return -sig * np.exp(eps_v) / state0[_k.V0], state1

@@ -68,6 +68,12 @@ E0_MIN = _e0_of_alpha(math.radians(ALPHA0_MIN_DEG))
 E0_MAX = _e0_of_alpha(math.radians(ALPHA0_MAX_DEG))
 
 
+def meso_volume(r_g: float, alpha0_deg: float) -> float:
+    """Volume V_d12(alpha) of one meso-structure of grains of radius ``r_g`` (m^3), eq. (18)."""
+    a = math.radians(alpha0_deg)
+    return 32.0 * r_g**3 * math.sin(a) ** 2 * (math.cos(a) / 3.0 + 0.5)
+
+
 def e0_to_alpha0(e0: float) -> float:
     """Initial opening angle (deg) for an initial void ratio, by inverting eq. (20).
 
@@ -233,8 +239,7 @@ class H3DParameters:
     @property
     def meso_volume0(self) -> float:
         """Initial volume V_d12(alpha0) of one meso-structure (m^3), eq. (18)."""
-        a = math.radians(self.alpha0)
-        return 32.0 * self.r_g**3 * math.sin(a) ** 2 * (math.cos(a) / 3.0 + 0.5)
+        return meso_volume(self.r_g, self.alpha0)
 
     # -- construction ------------------------------------------------------------------
     @classmethod
