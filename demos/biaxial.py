@@ -14,7 +14,10 @@ formulation (P2); with ``--D > 0`` the local second-gradient mixed formulation
 the boundary).
 
 The imperfection: a small *looser* zone, ``--imperfection X,Y,R,DE`` (mm; the disc
-of centre (X, Y) and radius R, where e0 is larger by DE), on top of the initial void
+of centre (X, Y) and radius R, where e0 is larger by DE; default at the centre: a band
+through it at 50-65 deg crosses the specimen from side to side without meeting the
+platens, whereas from a zone on a side at mid-height it meets the smooth bottom platen
+and reflects into a V), on top of the initial void
 ratio field ``--e0-field`` (default uniform, the parameters' e0; or a seeded random
 field, :mod:`h3d_fenicsx.fem.void_ratio_field`). Every quadrature point starts
 stress-free at its own e0 (alpha0 of eq. 20) and is compressed isotropically to p0 at
@@ -33,7 +36,8 @@ the final strain) and ``fields_end.png``: maps of the deviatoric strain, void ra
 buckled and sliding fractions (cell averages; the band's centre line at the end);
 ``band.json``: the band's inclination and width (FWHM of the deviatoric strain across
 it, :mod:`h3d_fenicsx.fem.band`) and the Coulomb, Roscoe and Arthur inclinations from
-the law's mobilised friction and dilatancy angles at the peak (:func:`theory_angles`).
+the law's mobilised friction and dilatancy angles at the peak
+(:func:`h3d_fenicsx.fem.band.theory_angles`).
 """
 
 import argparse
@@ -87,7 +91,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
                         help="largest axial strain increment (%%) [default: 2 x --step]")
     parser.add_argument("--min-step", type=float, default=1e-3,
                         help="smallest axial strain increment before giving up (%%)")
-    parser.add_argument("--imperfection", default="0,50,8,0.05", metavar="X,Y,R,DE",
+    parser.add_argument("--imperfection", default="25,50,8,0.05", metavar="X,Y,R,DE",
                         help="a looser zone: centre and radius (mm) of the disc where e0 "
                              "is larger by DE; 'none': no zone")
     parser.add_argument("--e0-field", default="uniform",
@@ -226,26 +230,6 @@ def measure(spec, args) -> tuple[dict, object]:
             "median_eps_d": band.base, "band_found": band.found}, band
 
 
-def theory_angles(history, p0: float) -> dict:
-    """Band inclinations (deg from the minor principal stress, x1) of Coulomb 45 + phi/2,
-    Roscoe 45 + psi/2 and Arthur 45 + (phi + psi)/4, from the law's mobilised friction
-    and dilatancy angles at the peak of q (plane strain, compression positive):
-    sin phi = (s1 - s3) / (s1 + s3) = q / (q + 2 p0), and sin psi = -d eps_v / (d eps_1 -
-    d eps_3) = -d eps_v / (2 d eps_a - d eps_v) over the steps on either side of the peak.
-    """
-    import numpy as np
-
-    q, ea, ev = history["q"], history["eps_a"], history["eps_v"]
-    k = int(np.argmax(q))
-    a, b = max(k - 1, 0), min(k + 1, len(q) - 1)
-    phi = math.degrees(math.asin(q[k] / (q[k] + 2.0 * p0)))
-    de1, dev = ea[b] - ea[a], ev[b] - ev[a]
-    psi = math.degrees(math.asin(max(-1.0, min(1.0, -dev / (2.0 * de1 - dev))))) \
-        if de1 > 0 else float("nan")
-    return {"phi_peak_deg": phi, "psi_peak_deg": psi, "coulomb_deg": 45 + phi / 2,
-            "roscoe_deg": 45 + psi / 2, "arthur_deg": 45 + (phi + psi) / 4}
-
-
 def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
 
@@ -347,6 +331,8 @@ def main(argv=None) -> int:
           "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
     biaxial.write_csv(out / "force_displacement.csv", fd, comm)
     band, line = measure(spec, args)
+    from h3d_fenicsx.fem.band import theory_angles
+
     angles = theory_angles(history, p0)
     band.update(angles)
     pictures(spec, out / "fields_end.png",

@@ -150,3 +150,24 @@ def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
     b1, b2 = json.loads(band1), json.loads(band2)
     assert b1["band_angle_deg"] == b2["band_angle_deg"]
     assert abs(b1["band_width_mm"] - b2["band_width_mm"]) <= 1e-3 * b1["band_width_mm"]
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: a serial computation on arrays")
+def test_theory_angles_from_a_known_peak():
+    from h3d_fenicsx.fem.band import theory_angles
+
+    # plane strain, p0 = 200 kPa: phi = 40 deg at the peak means q = 2 p0 sin / (1 - sin);
+    # a dilatancy angle of 10 deg: d eps_v = -sin psi (d eps_1 - d eps_3), d eps_3 =
+    # d eps_v - d eps_1, so d eps_v = -2 s d eps_1 / (1 - s)
+    s_phi, s_psi = np.sin(np.radians(40.0)), np.sin(np.radians(10.0))
+    q_peak = 2 * P0 * s_phi / (1 - s_phi)
+    d1 = 1e-3
+    history = {"q": np.array([0.0, 0.9 * q_peak, q_peak, 0.95 * q_peak]),
+               "eps_a": np.array([0.0, 0.01, 0.011, 0.012]),
+               "eps_v": np.array([0.0, 0.001, 0.001 - 2 * s_psi * d1 / (1 - s_psi), 0.0])}
+    history["eps_v"][3] = history["eps_v"][2] + (history["eps_v"][2] - history["eps_v"][1])
+    a = theory_angles(history, P0)
+    assert a["phi_peak_deg"] == pytest.approx(40.0, abs=1e-9)
+    assert a["psi_peak_deg"] == pytest.approx(10.0, abs=1e-9)
+    assert a["coulomb_deg"] == pytest.approx(65.0) and a["roscoe_deg"] == pytest.approx(50.0)
+    assert a["arthur_deg"] == pytest.approx(57.5)

@@ -5,11 +5,13 @@ the deviator of the 3D small strain of the total displacement (plane strain: ``e
 = 0``, so ``e_33 = -tr(eps)/3``), at the cell midpoint. A straight band is found by a
 search over its inclination ``theta`` (from the x1 axis, both senses): the cells are
 binned by their distance ``s = x . n`` along the band normal ``n = (-sin theta, cos
-theta)``, and the band is the inclination whose binned profile has the highest mean
-(the sharpest band; bins with less than half the median number of cells, cut off by
-a corner, are left out). Its width is the full width at half maximum of that profile
-above the median (the level outside the band), interpolated between bins (issue 13,
-item 4).
+theta)``, and the band is the line (inclination and bin) along which the excess of
+``eps_d`` over its median is largest when summed (the longest, most strained straight
+band: of a V- or X-shaped pattern, its longest branch; bins with less than half the
+median number of cells, cut off by a corner, are left out). Its width is the full width
+at half maximum of the binned mean profile across it above the median (the level
+outside the band), interpolated between bins (issue 13, item 4). The inclinations of
+Coulomb, Roscoe and Arthur to compare with: :func:`theory_angles`.
 
 The measure is only as fine as the mesh: bins are one mesh size wide, so a width below
 about two mesh sizes is not resolved.
@@ -109,10 +111,17 @@ def measure_band(points: np.ndarray, values: np.ndarray, h: float,
         ok = counts >= max(1.0, 0.5 * np.median(counts[counts > 0]))
         centres = 0.5 * (edges[:-1] + edges[1:])[ok]
         profile = sums[ok] / counts[ok]
-        k = int(np.argmax(profile))
-        if best is None or profile[k] > best[0]:
-            best = (float(profile[k]), float(a), centres, profile, k)
-    peak, angle, s, profile, k = best
+        # The score of a line: the excess over the base summed along it, so that the
+        # longest straight branch of a V- or X-shaped pattern wins over the short,
+        # intense zone where two branches meet.
+        excess = np.bincount(idx, weights=np.maximum(values - base, 0.0),
+                             minlength=len(edges) - 1)[ok]
+        k = int(np.argmax(excess))
+        if best is None or excess[k] > best[0]:
+            best = (float(excess[k]), float(a), centres, profile, k)
+    _, angle, s, profile, k = best
+    k = max(k - 1, 0) + int(np.argmax(profile[max(k - 1, 0):k + 2]))  # the profile's top
+    peak = float(profile[k])
     half = base + 0.5 * (peak - base)
 
     def crossing(step):
@@ -128,3 +137,21 @@ def measure_band(points: np.ndarray, values: np.ndarray, h: float,
     inclined = PLATEN_ANGLE_DEG <= angle <= 180.0 - PLATEN_ANGLE_DEG
     found = inclined and peak >= 2 * base
     return Band(angle, float(hi - lo), float(s[k]), peak, base, s, profile, found)
+
+
+def theory_angles(history, p0: float) -> dict:
+    """Band inclinations (deg from the minor principal stress, x1) of Coulomb 45 + phi/2,
+    Roscoe 45 + psi/2 and Arthur 45 + (phi + psi)/4, from the law's mobilised friction
+    and dilatancy angles at the peak of q (plane strain, compression positive):
+    sin phi = (s1 - s3) / (s1 + s3) = q / (q + 2 p0), and sin psi = -d eps_v / (d eps_1 -
+    d eps_3) = -d eps_v / (2 d eps_a - d eps_v) over the steps on either side of the peak.
+    """
+    q, ea, ev = history["q"], history["eps_a"], history["eps_v"]
+    k = int(np.argmax(q))
+    a, b = max(k - 1, 0), min(k + 1, len(q) - 1)
+    phi = math.degrees(math.asin(q[k] / (q[k] + 2.0 * p0)))
+    de1, dev = ea[b] - ea[a], ev[b] - ev[a]
+    psi = math.degrees(math.asin(max(-1.0, min(1.0, -dev / (2.0 * de1 - dev))))) \
+        if de1 > 0 else float("nan")
+    return {"phi_peak_deg": phi, "psi_peak_deg": psi, "coulomb_deg": 45 + phi / 2,
+            "roscoe_deg": 45 + psi / 2, "arthur_deg": 45 + (phi + psi) / 4}
