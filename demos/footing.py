@@ -191,7 +191,7 @@ def pictures(model, args, out: Path) -> None:
         fig, ax = plt.subplots(figsize=(7, 3.6))
         image = ax.tripcolor(xy[:, 0], xy[:, 1], tri, facecolors=values, cmap="viridis")
         ax.plot([0, 0.5], [0, 0], color="k", lw=4)
-        ax.set(xlim=(0, min(6.0, args.length)), ylim=(-min(3.0, args.depth), 0),
+        ax.set(xlim=(0, min(4.0, args.length)), ylim=(-min(2.0, args.depth), 0),
                aspect="equal", xlabel="x / B", ylabel="y / B",
                title=f"{label}, s/B = {100 * model.last_s_over_B:.1f} %, "
                      f"{model.n_cells} triangles")
@@ -348,12 +348,17 @@ def main(argv=None) -> int:
         except ValueError as exc:
             log(f"error: {exc}")
             return 2
+    from h3d_fenicsx.fem.solver import StepFailure
+
     try:
         history, model, status = one_run(args, comm, log, material, iso, args.cells_under,
                                          out, mesh, length, depth)
     except ValueError as exc:
         log(f"error: {exc}")
         return 2
+    except StepFailure as exc:  # before the first step: nothing to write
+        log(f"the run failed at the start: {exc}")
+        return 1
     lim = footing.limit_load(history, up_to)
     summary = make_summary(args, model, history, lim, prandtl, angles, up_to, status,
                            time.perf_counter() - t0)

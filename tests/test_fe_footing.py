@@ -181,3 +181,19 @@ def test_quick_demo_limit_load_is_the_maximum_of_its_curve(tmp_path):
     for name in ("history.csv", "fields.xdmf", "fields.h5", "eps_d.png", "void_ratio.png",
                  "load_settlement.png"):
         assert (tmp_path / name).is_file(), name
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
+def test_a_diverged_demo_exits_1_with_its_outputs(tmp_path):
+    # One settlement step of 0.4 B, no cut-back allowed: the step fails.
+    result = _demo(tmp_path, "--quick", "--final-settlement", "40", "--step", "40",
+                   "--min-step", "40")
+    assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "the run diverged" in result.stdout and "Traceback" not in result.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["diverged"] and summary["final_s_over_B"] < 0.4
+    curve = np.genfromtxt(tmp_path / "load_settlement.csv", delimiter=",", names=True)
+    assert curve["pressure_kPa"].size >= 1
+    for name in ("history.csv", "fields.xdmf", "eps_d.png"):
+        assert (tmp_path / name).is_file(), name
