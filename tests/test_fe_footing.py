@@ -126,10 +126,14 @@ def test_settings_and_limit_load():
     assert limit_load(h) == {"pressure": 6.0, "s_over_B": 0.1, "peak": False}
 
 
-def test_a_3d_mesh_is_refused(comm):
+def test_a_wrong_mesh_is_refused(comm):
     cube = dolfinx.mesh.create_unit_cube(comm, 1, 1, 1)
     with pytest.raises(ValueError, match="2D mesh, got dimension 3"):
         FootingModel(comm, FootingSettings(), LinearElastic(E, NU), mesh=cube)
+    # a mesh of the half domain without a vertex at the footing's edge (B/2, 0)
+    square = dolfinx.mesh.create_rectangle(comm, [[0.0, -0.5], [1.0, 0.0]], [3, 2])
+    with pytest.raises(ValueError, match=r"vertex at the footing's edge \(B/2, 0\)"):
+        FootingModel(comm, FootingSettings(), LinearElastic(E, NU), mesh=square)
 
 
 def _demo(output, *args, timeout=300):

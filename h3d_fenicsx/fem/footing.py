@@ -283,6 +283,9 @@ class FootingModel(BiaxialSpecimen):
             if mesh.topology.dim != 2:
                 raise ValueError(f"the footing needs a 2D mesh, got dimension "
                                  f"{mesh.topology.dim}")
+            if mesh.topology.cell_name() != "triangle":
+                raise ValueError(f"the footing needs a mesh of triangles, got "
+                                 f"{mesh.topology.cell_name()}s")
             self.mesh, self.facet_tags = mesh, tag_facets(mesh, s)
         msh = self.mesh
         self._check_edge_vertex()
