@@ -374,31 +374,40 @@ def main(argv=None) -> int:
     return status
 
 
+def equivalent_angle(limit_over_q0: float) -> float:
+    """The friction angle (deg) whose Prandtl N_q is ``limit_over_q0`` (NaN below 1)."""
+    from h3d_fenicsx.fem.footing import prandtl_nq
+
+    if not limit_over_q0 >= 1.0:
+        return float("nan")
+    a, b = 0.0, 89.0
+    for _ in range(60):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if prandtl_nq(m) < limit_over_q0 else (a, m)
+    return 0.5 * (a + b)
+
+
 def make_summary(args, model, history, lim, prandtl, angles, up_to, status, wall) -> dict:
     q0 = args.q0
     limit = lim["pressure"] / 1e3
     lo, hi = prandtl["large_strain"]["q_ult_kPa"], prandtl["peak"]["q_ult_kPa"]
+    phi_eq = equivalent_angle(limit / q0)
     if limit < lo:
-        where = f"below both Prandtl values ({100 * limit / lo:.0f} % of the large-strain one)"
+        where = (f"below both Prandtl values: {100 * limit / lo:.0f} % of the large-strain "
+                 f"one, {100 * limit / hi:.0f} % of the peak one")
     elif limit <= hi:
-        # the equivalent friction angle: the one whose N_q gives the limit load
-        from h3d_fenicsx.fem.footing import prandtl_nq
-
-        a, b = 0.0, 89.0
-        for _ in range(60):
-            m = 0.5 * (a + b)
-            a, b = (m, b) if prandtl_nq(m) * q0 < limit else (a, m)
-        where = (f"between the large-strain and the peak Prandtl values "
-                 f"(the N_q of phi = {0.5 * (a + b):.1f} deg)")
+        where = "between the large-strain and the peak Prandtl values"
     else:
         where = "above both Prandtl values"
+    where += f" (the N_q of phi = {phi_eq:.1f} deg)"
     for value in prandtl.values():
         value["limit_over_q_ult"] = limit / value["q_ult_kPa"]
     return {
         "limit_load_kPa": limit, "limit_over_q0": limit / q0, "limit_s_over_B": lim["s_over_B"],
         "limit_is_peak": lim["peak"], "limit_up_to_s_over_B": up_to,
         "final_s_over_B": float(history["s_over_B"][-1]), "diverged": bool(status),
-        "where": where, "prandtl": prandtl, "friction_angles": angles,
+        "where": where, "phi_equivalent_deg": phi_eq if math.isfinite(phi_eq) else None,
+        "prandtl": prandtl, "friction_angles": angles,
         "q0_kPa": q0, "B_m": args.B, "D_N": args.D, "cells_under": model.settings.cells_under,
         "h_mm": 1e3 * model.settings.h, "cells": int(model.n_cells),
         "unknowns": model.counts, "orientations": args.h3d_orientations,

@@ -182,6 +182,8 @@ def test_quick_demo_limit_load_is_the_maximum_of_its_curve(tmp_path):
         p = summary["prandtl"][key]
         assert p["q_ult_kPa"] == pytest.approx(100.0 * prandtl_nq(p["phi_deg"]), rel=1e-12)
     assert summary["prandtl"]["peak"]["phi_deg"] > summary["prandtl"]["large_strain"]["phi_deg"]
+    nq = prandtl_nq(summary["phi_equivalent_deg"])  # the angle whose N_q gives the limit
+    assert nq == pytest.approx(summary["limit_load_kPa"] / 100.0, rel=1e-9)
     for name in ("history.csv", "fields.xdmf", "fields.h5", "eps_d.png", "void_ratio.png",
                  "load_settlement.png"):
         assert (tmp_path / name).is_file(), name
