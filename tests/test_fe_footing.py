@@ -193,8 +193,8 @@ def test_quick_demo_limit_load_is_the_maximum_of_its_curve(tmp_path):
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 def test_a_diverged_demo_exits_1_with_its_outputs(tmp_path):
     # One settlement step of 0.4 B, no cut-back allowed: the step fails.
-    result = _demo(tmp_path, "--quick", "--final-settlement", "40", "--step", "40",
-                   "--min-step", "40")
+    result = _demo(tmp_path, "--quick", "--cells-under", "1", "--final-settlement", "40",
+                   "--step", "40", "--min-step", "40")
     assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
     assert "the run diverged" in result.stdout and "Traceback" not in result.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
