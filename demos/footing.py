@@ -43,6 +43,7 @@ before any work).
 """
 
 import argparse
+import gc
 import json
 import math
 import sys
@@ -321,6 +322,12 @@ def main(argv=None) -> int:
     from h3d_fenicsx.law.h3d import H3DMaterial
     from h3d_fenicsx.point.drivers import isotropic_compression
 
+    if comm.size > 1:
+        # Destroying a parallel PETSc object is collective, and the cyclic garbage
+        # collector runs at moments that differ between ranks: off, and run on every
+        # rank at the same points (collective_collect). Without it the mesh study's
+        # earlier models were freed out of step and the ranks hung (seen).
+        gc.disable()
     t0 = time.perf_counter()
     q0 = args.q0 * 1e3
     material = H3DMaterial(parameters_from_cli(args))
@@ -372,6 +379,13 @@ def main(argv=None) -> int:
     if status:
         log("the run diverged before the final settlement (exit 1; outputs kept)")
     return status
+
+
+def collective_collect(comm) -> None:
+    """The cyclic garbage collection on every rank at the same point."""
+    comm.barrier()
+    gc.collect()
+    comm.barrier()
 
 
 def equivalent_angle(limit_over_q0: float) -> float:
@@ -435,12 +449,14 @@ def mesh_study(args, comm, log, material, iso, prandtl, angles, up_to, t0) -> in
                                time.perf_counter() - start)
         if comm.rank == 0:
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        rows.append({"cells_under": cells, "h_mm": 1e3 * model.settings.h,
-                     "cells": model.n_cells, "limit_load_kPa": summary["limit_load_kPa"],
+        rows.append({"cells_under": cells, "h_mm": summary["h_mm"],
+                     "cells": summary["cells"], "limit_load_kPa": summary["limit_load_kPa"],
                      "limit_s_over_B": lim["s_over_B"], "limit_is_peak": int(lim["peak"]),
                      "final_s_over_B": summary["final_s_over_B"], "diverged": st,
                      "wall_s": summary["wall_s"], "ranks": comm.size})
         status = max(status, st)
+        del model
+        collective_collect(comm)
     change = abs(rows[-1]["limit_load_kPa"] - rows[-2]["limit_load_kPa"]) / rows[-1][
         "limit_load_kPa"]
     if comm.rank == 0:
