@@ -52,14 +52,19 @@ from mpi4py import MPI
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
 
-#: The default run and the --quick one (cells across the width, orientation set, axial
-#: strain increment and final strain in %). --quick: turned:8x8x8+sym (775
-#: meso-structures) is coarse (its buckling comes in bursts), but runs in seconds.
-DEFAULTS = dict(nx=10, orientations="turned:12x12x12+sym", step=0.1, final_strain=10.0)
-QUICK = dict(nx=4, orientations="turned:8x8x8+sym", step=0.1, final_strain=6.0)
-#: The second-gradient modulus (N) until a mesh study chooses one (issue 13, item 4):
-#: of order E l^2 for a softening modulus E ~ 1e7 Pa and a length l ~ 3 mm.
-DEFAULT_D = 100.0
+#: The default run and the --quick one (cells across the width, how squares are cut,
+#: orientation set, axial strain increment and final strain in %). turned:8x8x8+sym (775
+#: meso-structures) is coarse (its buckling comes in bursts) but affordable: the default
+#: is the h/2 run of the mesh study (1600 triangles, measured 455 s on 2 ranks, loaded).
+DEFAULTS = dict(nx=20, diagonal="right", orientations="turned:8x8x8+sym", step=0.1,
+                final_strain=5.0)
+QUICK = dict(nx=4, diagonal="crossed", orientations="turned:8x8x8+sym", step=0.1,
+             final_strain=6.0)
+#: The second-gradient modulus (N) of the mesh study (demos/report/biaxial_mesh_study.csv):
+#: on h and h/2 it gives the same force to 0.1 % and the same zone width to 4 %, but the
+#: zone is wider than a quarter of the specimen and on h/4 it turns into one band along
+#: the mesh diagonals; a smaller D (about 5 N by the sqrt(D) scaling) is not yet measured.
+DEFAULT_D = 8.0
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:
@@ -70,8 +75,9 @@ def parse_arguments(argv=None) -> argparse.Namespace:
                         help=f"a quick, coarse run: {QUICK} unless given explicitly")
     parser.add_argument("--nx", type=int, default=None,
                         help=f"cells across the width (2 nx along) [default: {DEFAULTS['nx']}]")
-    parser.add_argument("--diagonal", choices=["right", "left", "crossed"], default="crossed",
-                        help="how each square of the grid is cut into triangles")
+    parser.add_argument("--diagonal", choices=["right", "left", "crossed"], default=None,
+                        help="how each square of the grid is cut into triangles "
+                             f"[default: {DEFAULTS['diagonal']}; --quick: {QUICK['diagonal']}]")
     parser.add_argument("--mesh", type=Path, default=None,
                         help="a 2D gmsh mesh of the rectangle [0, W] x [0, H] instead of the "
                              "structured one (W, H from the mesh)")
@@ -104,7 +110,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     h3d_parameters.add_arguments(parser)
     args = parser.parse_args(argv)
     preset = QUICK if args.quick else DEFAULTS
-    for key in ("nx", "step", "final_strain"):
+    for key in ("nx", "diagonal", "step", "final_strain"):
         if getattr(args, key) is None:
             setattr(args, key, preset[key])
     if args.h3d_orientations is None:

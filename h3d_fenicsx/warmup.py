@@ -32,8 +32,10 @@ def main() -> None:
     _exercise(LinearElastic(1e7, 0.3))
     params = default_parameters()
     _exercise(H3DMaterial(params))  # the normal-projection kernel
+    _exercise(H3DMaterial(params, threads=True))  # its thread-parallel compilation
     literal = params.with_overrides(localisation="literal", orientations="product:2x2x2")
     _exercise(H3DMaterial(literal))  # the general kernel
+    _exercise(H3DMaterial(literal, threads=True))
     print(f"numba kernels compiled in {time.perf_counter() - t0:.1f} s")
 
 

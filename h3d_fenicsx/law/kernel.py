@@ -72,6 +72,7 @@ prewarmed) to avoid races. ``fastmath`` is off for reproducibility.
 from __future__ import annotations
 
 import math
+import types
 
 import numba
 import numpy as np
@@ -798,11 +799,24 @@ def _update_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, 
                     tangent[p, j, q] = tan[j, q] * inv_vm + (sc if q < 3 else 0.0)
 
 
+def _named(func, name: str):
+    """``func`` under another name: Numba's on-disk cache is keyed by the function's
+    qualified name, so the serial and the threaded compilation of one body need two names
+    (with one, each would load the other's machine code from the cache)."""
+    twin = types.FunctionType(func.__code__, func.__globals__, name, func.__defaults__,
+                              func.__closure__)
+    twin.__qualname__ = name
+    twin.__doc__ = func.__doc__
+    return twin
+
+
 # One body, two compilations: serial (the FE: one thread per rank) and thread-parallel
 # over points (material-point batches; NUMBA_NUM_THREADS threads). In the serial one
 # prange is range. Every point is computed by the same code in either, so the results
 # are bitwise equal.
-update_kernel = numba.njit(**_JIT)(_update_general)
-update_kernel_normal = numba.njit(**_JIT)(_update_normal)
-update_kernel_threads = numba.njit(parallel=True, **_JIT)(_update_general)
-update_kernel_normal_threads = numba.njit(parallel=True, **_JIT)(_update_normal)
+update_kernel = numba.njit(**_JIT)(_named(_update_general, "update_kernel"))
+update_kernel_normal = numba.njit(**_JIT)(_named(_update_normal, "update_kernel_normal"))
+update_kernel_threads = numba.njit(parallel=True, **_JIT)(
+    _named(_update_general, "update_kernel_threads"))
+update_kernel_normal_threads = numba.njit(parallel=True, **_JIT)(
+    _named(_update_normal, "update_kernel_normal_threads"))
