@@ -19,10 +19,11 @@ through it at 50-65 deg crosses the specimen from side to side without meeting t
 platens, whereas from a zone on a side at mid-height it meets the smooth bottom platen
 and reflects into a V), on top of the initial void
 ratio field ``--e0-field`` (default uniform, the parameters' e0; or a seeded random
-field, :mod:`h3d_fenicsx.fem.void_ratio_field`). Every quadrature point starts
-stress-free at its own e0 (alpha0 of eq. 20) and is compressed isotropically to p0 at
-the material point (:mod:`h3d_fenicsx.fem.initial_state`); the looser points compress
-more, at the same stress, so the initial state is in equilibrium.
+field, :mod:`h3d_fenicsx.fem.void_ratio_field`) and, on a gmsh ``--mesh``, the material
+zones ``--zones TAG:E0,...`` (the cells of physical surface TAG at E0). Every
+quadrature point starts stress-free at its own e0 (alpha0 of eq. 20) and is compressed
+isotropically to p0 at the material point (:mod:`h3d_fenicsx.fem.initial_state`); the
+looser points compress more, at the same stress, so the initial state is in equilibrium.
 
 Writes in ``--output``: ``force_displacement.csv`` (top displacement in mm, platen
 force in N per m of thickness, axial strain, q), ``history.csv`` (every column of
@@ -100,6 +101,9 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--imperfection", default="25,50,8,0.05", metavar="X,Y,R,DE",
                         help="a looser zone: centre and radius (mm) of the disc where e0 "
                              "is larger by DE; 'none': no zone")
+    parser.add_argument("--zones", default=None, metavar="TAG:E0[,TAG:E0...]",
+                        help="material zones of a --mesh: the e0 of the cells of each "
+                             "physical surface TAG (the --e0-field elsewhere)")
     parser.add_argument("--e0-field", default="uniform",
                         help="initial void ratio field: 'uniform' (the parameters' e0), "
                              "'uniform:E0', 'disc:X,Y,R,E0' or "
@@ -131,6 +135,19 @@ def _imperfection(text: str):
         raise ValueError(f"imperfection = {text!r} is not allowed: give X,Y,R,DE (mm, mm, "
                          "mm, void ratio), or 'none'") from None
     return x, y, r, de
+
+
+def _zones(text):
+    """``{tag: e0}`` of --zones (None: no zones)."""
+    if text is None:
+        return None
+    try:
+        pairs = [item.split(":") for item in text.split(",")]
+        zones = {int(t): float(v) for t, v in pairs}
+    except ValueError:
+        raise ValueError(f"zones = {text!r} is not allowed: give TAG:E0[,TAG:E0...] with "
+                         "integer tags") from None
+    return zones
 
 
 def _field(args):
@@ -190,6 +207,9 @@ def check_arguments(args, comm) -> str | None:
                                  f"[0, {height:g}] mm and its radius be > 0")
             check(math.isfinite(de), "imperfection DE", de, "", "finite")
         _field(args)
+        if _zones(args.zones) is not None and args.mesh is None:
+            raise ValueError(f"zones = {args.zones!r} is not allowed without --mesh: the "
+                             "zones are the physical surfaces of a gmsh mesh")
         if comm.rank == 0:
             check_writable_folder(args.output, f"output = {str(args.output)!r}")
     except (ValueError, DriverError) as exc:
@@ -252,7 +272,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from h3d_fenicsx.fem import biaxial
-    from h3d_fenicsx.fem.initial_state import preloaded_states
+    from h3d_fenicsx.fem.initial_state import preloaded_states, zone_field
     from h3d_fenicsx.fem.output import FieldWriter
     from h3d_fenicsx.fem.solver import StepFailure
     from h3d_fenicsx.law.h3d import H3DMaterial
@@ -264,7 +284,8 @@ def main(argv=None) -> int:
     zone = _imperfection(args.imperfection)
     mesh, width, height = None, args.width / 1e3, args.height / 1e3
     if args.mesh is not None:
-        mesh, width, height = biaxial.read_rectangle(args.mesh, comm)
+        mesh, width, height, cell_tags = biaxial.read_rectangle(args.mesh, comm,
+                                                                with_cell_tags=True)
     settings = biaxial.BiaxialSettings(
         width=width, height=height, nx=args.nx, ny=2 * args.nx, diagonal=args.diagonal,
         confining_pressure=p0, final_axial_strain=args.final_strain / 100,
@@ -272,7 +293,10 @@ def main(argv=None) -> int:
         min_axial_step=args.min_step / 100, step_growth=1.5, D=args.D, penalty=args.penalty)
 
     def initial_state(spec):
-        states = preloaded_states(spec.operator, field, p0, 20, axis="x2")
+        e0_field = field
+        if args.zones is not None:
+            e0_field = zone_field(spec.operator, cell_tags, _zones(args.zones), field)
+        states = preloaded_states(spec.operator, e0_field, p0, 20, axis="x2")
         e0 = material.initial_void_ratio(states)[: spec.operator.n_owned_points]
         if zone is not None:
             x = spec.operator.point_coordinates()[: spec.operator.n_owned_points]

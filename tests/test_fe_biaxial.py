@@ -76,6 +76,8 @@ def _demo(tmp_path, *args, timeout=300):
     (["--mesh", str(MESHES / "cylinder_n2.msh")], "its dimension is 3"),
     (["--imperfection", "60,50,5,0.05"], "imperfection = '60,50,5,0.05' is not allowed"),
     (["--e0-field", "random:0.6"], "e0 field = 'random:0.6' is not allowed"),
+    (["--zones", "1:0.7"], "zones = '1:0.7' is not allowed without --mesh"),
+    (["--zones", "a:0.7"], "zones = 'a:0.7' is not allowed: give TAG:E0"),
     (["--imperfection", "0,50,8,0.7"], "at the point ("),
     (["--p0", "0"], "p0 = 0.0 kPa"),
 ])

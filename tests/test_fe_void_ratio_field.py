@@ -86,3 +86,47 @@ def test_a_field_outside_the_domain_is_an_error_on_every_rank(comm):
     spec = _specimen(comm, nx=2)
     with pytest.raises(ValueError, match=r"at the point \(.*\) mm is not allowed"):
         preloaded_states(spec.operator, Disc((0.0, 0.0), 0.01, 1.3, 0.53), P0)
+
+
+def _two_zone_rectangle(path, comm):
+    """A gmsh mesh of [0, 50] x [0, 100] mm: physical surface 1 below y = 50 mm, 2 above."""
+    if comm.rank == 0:
+        import gmsh
+
+        gmsh.initialize()
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("zones")
+        low = gmsh.model.occ.addRectangle(0, 0, 0, 0.05, 0.05)
+        high = gmsh.model.occ.addRectangle(0, 0.05, 0, 0.05, 0.05)
+        gmsh.model.occ.fragment([(2, low)], [(2, high)])
+        gmsh.model.occ.synchronize()
+        for tag, (x, y) in ((1, (0.025, 0.025)), (2, (0.025, 0.075))):
+            s = [e for d, e in gmsh.model.getEntities(2)
+                 if np.allclose(gmsh.model.occ.getCenterOfMass(2, e)[:2], (x, y))]
+            gmsh.model.addPhysicalGroup(2, s, tag)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 0.01)
+        gmsh.model.mesh.generate(2)
+        gmsh.write(str(path))
+        gmsh.finalize()
+    comm.barrier()
+
+
+def test_zones_from_the_cell_tags_of_a_gmsh_mesh(comm, tmp_path_factory):
+    from h3d_fenicsx.fem.biaxial import read_rectangle
+    from h3d_fenicsx.fem.initial_state import zone_field
+
+    folder = comm.bcast(str(tmp_path_factory.mktemp("zones")) if comm.rank == 0 else None)
+    path = f"{folder}/zones.msh"
+    _two_zone_rectangle(path, comm)
+    msh, width, height, tags = read_rectangle(path, comm, with_cell_tags=True)
+    assert (width, height) == pytest.approx((0.05, 0.1))
+    spec = BiaxialSpecimen(comm, BiaxialSettings(width=width, height=height), _material(),
+                           mesh=msh)
+    op = spec.operator
+    e0 = field_values(op, zone_field(op, tags, {2: 0.7}, Uniform(0.53)))
+    y = op.point_coordinates()[:, 1]
+    # every point (owned and ghost) carries the e0 of its cell's zone
+    np.testing.assert_array_equal(e0, np.where(y > 0.05, 0.7, 0.53))
+    with pytest.raises(ValueError, match=r"zone tag\(s\) \[5\] are not allowed: no cell "
+                                         r"carries them; the mesh's cell tags are \[1, 2\]"):
+        zone_field(op, tags, {5: 0.7}, Uniform(0.53))

@@ -13,7 +13,6 @@ from h3d_fenicsx.fem.void_ratio_field import (
     Uniform,
     check_values,
     parse_field,
-    zone_values,
 )
 
 
@@ -53,15 +52,13 @@ def test_random_field_is_a_function_of_the_coordinates_only():
                                   field(np.column_stack([x[:, :2], np.zeros(500)])))
 
 
-def test_disc_uniform_zones_and_parsing():
+def test_disc_uniform_and_parsing():
     x = np.array([[0.0, 0.05, 0.0], [0.0, 0.059, 0.0], [0.0, 0.061, 0.0], [0.02, 0.0, 0.0]])
     np.testing.assert_array_equal(Disc((0.0, 0.05), 0.01, 0.8, 0.6)(x), [0.8, 0.8, 0.6, 0.6])
     assert parse_field("disc:0,50,10,0.8", 0.6) == Disc((0.0, 0.05), 0.01, 0.8, 0.6)
     assert parse_field("uniform", 0.6) == Uniform(0.6)
     assert parse_field("uniform:0.7", 0.6) == Uniform(0.7)
     assert parse_field("random:0.7,0.02,5,3", 0.6) == GaussianRandomField(0.7, 0.02, 5e-3, 3)
-    np.testing.assert_array_equal(zone_values(np.array([1, 2, -1]), {2: 0.9}, 0.6, 2),
-                                  [0.6, 0.6, 0.9, 0.9, 0.6, 0.6])
 
 
 @pytest.mark.parametrize("text", ["disc:0,50,0.8", "disc:0,50,-1,0.8", "random:0.7", "blob",

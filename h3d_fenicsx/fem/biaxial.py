@@ -166,9 +166,11 @@ def msh_dimension(path) -> int:
         return max((dim for dim, _ in gmsh.model.getEntities()), default=-1)
 
 
-def read_rectangle(path, comm):
-    """Read a 2D gmsh mesh of a rectangle ``[0, W] x [0, H]`` (its surface a physical
-    group); returns ``(mesh, width, height)``. Check it first with :func:`msh_dimension`.
+def read_rectangle(path, comm, with_cell_tags: bool = False):
+    """Read a 2D gmsh mesh of a rectangle ``[0, W] x [0, H]`` (its surfaces physical
+    groups); returns ``(mesh, width, height)``, and the cell tags (the physical surface
+    of each cell, e.g. material zones) if ``with_cell_tags``. Check it first with
+    :func:`msh_dimension`.
     """
     import gmsh
     from dolfinx.io import gmsh as gmshio
@@ -189,6 +191,8 @@ def read_rectangle(path, comm):
     if max(abs(v) for v in lo) > 1e-9 * max(hi):
         raise ValueError(f"mesh file {str(path)!r}: the rectangle must start at (0, 0), "
                          f"its lower left corner is {tuple(lo)}")
+    if with_cell_tags:
+        return msh, hi[0], hi[1], data.cell_tags
     return msh, hi[0], hi[1]
 
 

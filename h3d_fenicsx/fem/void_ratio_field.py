@@ -6,7 +6,7 @@ coordinates only, a field is the same on every mesh and for any number of MPI ra
 the FE evaluates it at its quadrature points
 (:meth:`h3d_fenicsx.fem.operator.MaterialOperator.point_coordinates`). Material zones
 given by the cell tags of a mesh are the one exception (they belong to the mesh):
-:func:`zone_values`.
+:func:`h3d_fenicsx.fem.initial_state.zone_field`.
 
 Provided fields: :class:`Uniform`, :class:`Disc` (a looser or denser zone, the
 imperfection of the biaxial test) and :class:`GaussianRandomField` (seeded, mean,
@@ -99,17 +99,6 @@ class GaussianRandomField:
             arg = x[i:i + 4096] @ k.T + phi
             out[i:i + 4096] = np.cos(arg).sum(axis=1)
         return self.mean + self.std * math.sqrt(2.0 / self.modes) * out
-
-
-def zone_values(cell_tags: np.ndarray, values: dict[int, float], default: float,
-                points_per_cell: int) -> np.ndarray:
-    """Per-point e0 from material zones: ``values[tag]`` for the points of cells with
-    that tag (``cell_tags``: one tag per local cell, owned then ghost; -1 untagged),
-    ``default`` elsewhere."""
-    cell_e0 = np.full(len(cell_tags), float(default))
-    for tag, v in values.items():
-        cell_e0[np.asarray(cell_tags) == tag] = float(v)
-    return np.repeat(cell_e0, points_per_cell)
 
 
 def check_values(values: np.ndarray, points: np.ndarray, low: float, high: float,
