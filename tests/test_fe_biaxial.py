@@ -150,8 +150,15 @@ def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
     np.testing.assert_allclose(one["q"][: k + 1], two["q"][: k + 1], rtol=1e-8, atol=1e-8 * P0)
     np.testing.assert_allclose(one["force"], two["force"], rtol=1e-4, atol=1e-4 * P0 * 0.05)
     b1, b2 = json.loads(band1), json.loads(band2)
-    assert b1["band_angle_deg"] == b2["band_angle_deg"]
-    assert abs(b1["band_width_mm"] - b2["band_width_mm"]) <= 1e-3 * b1["band_width_mm"]
+    assert b1["band_found"] == b2["band_found"]
+    assert b1["median_eps_d"] == pytest.approx(b2["median_eps_d"], rel=1e-3)
+    if b1["band_found"]:  # the same band: inclination, position, width, peak
+        assert b1["band_angle_deg"] == b2["band_angle_deg"]
+        assert abs(b1["band_offset_mm"] - b2["band_offset_mm"]) <= 0.1 * b1["h_mm"]
+        assert abs(b1["band_width_mm"] - b2["band_width_mm"]) <= 1e-3 * b1["band_width_mm"]
+        assert b1["peak_eps_d"] == pytest.approx(b2["peak_eps_d"], rel=1e-3)
+    # (without a band, e.g. on the coarse --quick mesh, the "sharpest line" is any of
+    # several nearly equal ones, and which one is chosen is not a property of the run)
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: a serial computation on arrays")
