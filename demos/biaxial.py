@@ -63,8 +63,9 @@ QUICK = dict(nx=4, diagonal="crossed", orientations="turned:8x8x8+sym", step=0.1
              final_strain=6.0)
 #: The second-gradient modulus (N) of the mesh study (demos/report/biaxial_mesh_study.csv):
 #: on h and h/2 it gives the same force to 0.1 % and the same zone width to 4 %, but the
-#: zone is wider than a quarter of the specimen and on h/4 it turns into one band along
-#: the mesh diagonals; a smaller D (about 5 N by the sqrt(D) scaling) is not yet measured.
+#: zone (an X) is wider than a quarter of the specimen and on h/4 it turns into one band
+#: along the mesh diagonals. D = 5 N does better (one band on every mesh; h/2 and h/4
+#: within 2.2 % in force and 5 % in width) and is the candidate for this default.
 DEFAULT_D = 8.0
 
 
