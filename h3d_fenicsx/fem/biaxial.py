@@ -238,18 +238,7 @@ class BiaxialSpecimen:
                                  f"dimension {mesh.topology.dim}")
             self.mesh, self.facet_tags = mesh, _tag_sides(mesh, s.width, s.height)
         msh = self.mesh
-        self.mixed = settings.regularised
-        if self.mixed:
-            self.W = sg.mixed_space(msh, s.degree)
-            self.law = sg.SecondGradientLaw(s.D, s.penalty)
-            self.U = self.W.sub(0)
-        else:
-            self.W = fem.functionspace(msh, ("Lagrange", s.degree, (2,)))
-            self.U = self.W
-        self.w = fem.Function(self.W, name="state")
-        self.dw = fem.Function(self.W, name="increment")
-        self.operator = MaterialOperator(msh, material, self.disp(self.dw), s.quadrature_degree)
-        self.timers = Timers()
+        self._formulation(material)
         self.pressure = fem.Constant(msh, 0.0)
         self.top_increment = fem.Constant(msh, 0.0)
         ds = ufl.Measure("ds", domain=msh, subdomain_data=self.facet_tags)
@@ -259,15 +248,8 @@ class BiaxialSpecimen:
         def external(test):
             return -self.pressure * ufl.inner(n, self.disp(test)) * confined
 
-        internal = (sg.internal_work(self.law, self.operator, self.w, self.dw)
-                    if self.mixed else None)
         bcs, self.top_dofs = self._boundary_conditions()
-        self.solver = StepSolver(self.operator, self.dw, external, bcs,
-                                 force_scale=s.confining_pressure * s.height, rtol=s.rtol,
-                                 atol=s.atol, timers=self.timers, prefix="h3d_biaxial_",
-                                 internal=internal,
-                                 options_extra=sg.SOLVER_OPTIONS if self.mixed else None)
-        self.counts = self._counts()
+        self._make_solver(external, bcs, s.confining_pressure * s.height, "h3d_biaxial_")
 
         # Measures of the committed state.
         dxq = self.operator.dx
@@ -280,6 +262,35 @@ class BiaxialSpecimen:
         self.area = self._assemble(fem.form(1.0 * dxq))
 
     # -- formulation ----------------------------------------------------------------
+    def _formulation(self, material: Material) -> None:
+        """Spaces (plain P2 or mixed), unknowns and the material operator on ``self.mesh``
+        for ``self.settings`` (shared with the footing model)."""
+        msh, s = self.mesh, self.settings
+        self.mixed = s.regularised
+        if self.mixed:
+            self.W = sg.mixed_space(msh, s.degree)
+            self.law = sg.SecondGradientLaw(s.D, s.penalty)
+            self.U = self.W.sub(0)
+        else:
+            self.W = fem.functionspace(msh, ("Lagrange", s.degree, (2,)))
+            self.U = self.W
+        self.w = fem.Function(self.W, name="state")
+        self.dw = fem.Function(self.W, name="increment")
+        self.operator = MaterialOperator(msh, material, self.disp(self.dw), s.quadrature_degree)
+        self.timers = Timers()
+
+    def _make_solver(self, external, bcs, force_scale: float, prefix: str) -> None:
+        """The step solver of the formulation (the mixed one with its linear blocks and
+        MUMPS options) and the unknown counts."""
+        s = self.settings
+        internal = (sg.internal_work(self.law, self.operator, self.w, self.dw)
+                    if self.mixed else None)
+        self.solver = StepSolver(self.operator, self.dw, external, bcs,
+                                 force_scale=force_scale, rtol=s.rtol, atol=s.atol,
+                                 timers=self.timers, prefix=prefix, internal=internal,
+                                 options_extra=sg.SOLVER_OPTIONS if self.mixed else None)
+        self.counts = self._counts()
+
     def disp(self, f):
         """The displacement part of a function (or test function) of ``W``."""
         return ufl.split(f)[0] if self.mixed else f

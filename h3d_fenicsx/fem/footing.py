@@ -53,10 +53,8 @@ from dolfinx import fem
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
-from h3d_fenicsx.fem import second_gradient as sg
 from h3d_fenicsx.fem.biaxial import BiaxialSpecimen
-from h3d_fenicsx.fem.operator import MaterialOperator
-from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
+from h3d_fenicsx.fem.solver import LoadStepper, StepFailure
 from h3d_fenicsx.law.material import Material
 
 #: Facet markers of the half domain.
@@ -289,18 +287,7 @@ class FootingModel(BiaxialSpecimen):
             self.mesh, self.facet_tags = mesh, tag_facets(mesh, s)
         msh = self.mesh
         self._check_edge_vertex()
-        self.mixed = settings.regularised
-        if self.mixed:
-            self.W = sg.mixed_space(msh, s.degree)
-            self.law = sg.SecondGradientLaw(s.D, s.penalty)
-            self.U = self.W.sub(0)
-        else:
-            self.W = fem.functionspace(msh, ("Lagrange", s.degree, (2,)))
-            self.U = self.W
-        self.w = fem.Function(self.W, name="state")
-        self.dw = fem.Function(self.W, name="increment")
-        self.operator = MaterialOperator(msh, material, self.disp(self.dw), s.quadrature_degree)
-        self.timers = Timers()
+        self._formulation(material)
         self.pressure = fem.Constant(msh, 0.0)  # the surcharge
         self.footing_increment = fem.Constant(msh, 0.0)
         ds = ufl.Measure("ds", domain=msh, subdomain_data=self.facet_tags)
@@ -310,15 +297,8 @@ class FootingModel(BiaxialSpecimen):
             return -self.pressure * ufl.inner(n, self.disp(test)) * ds(SURFACE)
 
         self._external = external
-        internal = (sg.internal_work(self.law, self.operator, self.w, self.dw)
-                    if self.mixed else None)
         bcs, self.footing_dofs = self._boundary_conditions()
-        self.solver = StepSolver(self.operator, self.dw, external, bcs,
-                                 force_scale=s.surcharge * s.footing_width, rtol=s.rtol,
-                                 atol=s.atol, timers=self.timers, prefix="h3d_footing_",
-                                 internal=internal,
-                                 options_extra=sg.SOLVER_OPTIONS if self.mixed else None)
-        self.counts = self._counts()
+        self._make_solver(external, bcs, s.surcharge * s.footing_width, "h3d_footing_")
         dxq = self.operator.dx
         sig = self.operator.stress_function
         self.w_reaction = fem.Function(self.W)
