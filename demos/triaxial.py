@@ -228,19 +228,9 @@ def check_arguments(args, comm) -> str | None:
 
 def _continue_command(output: Path) -> str:
     """The command line of this run with ``--restart OUTPUT`` (and no earlier --restart)."""
-    argv, skip = [], False
-    for a in sys.argv[1:]:
-        if skip:
-            skip = False
-            continue
-        if a == "--restart":
-            skip = True
-            continue
-        if not a.startswith("--restart="):
-            argv.append(a)
-    ranks = MPI.COMM_WORLD.size
-    prefix = f"mpirun -n {ranks} " if ranks > 1 else ""
-    return f"{prefix}python {sys.argv[0]} {' '.join(argv)} --restart {output}".replace("  ", " ")
+    from h3d_fenicsx.fem.run_control import continue_command
+
+    return continue_command(sys.argv[1:], output, MPI.COMM_WORLD.size, sys.argv[0])
 
 
 def rank0_print(comm):

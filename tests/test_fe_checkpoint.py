@@ -203,7 +203,8 @@ def test_checkpoint_restores_the_committed_state_exactly(comm, small_mesh, share
     spec = TriaxialSpecimen(comm, _settings(small_mesh, out), H3DMaterial(_params()))
     op = spec.operator
     pred = dolfinx.fem.Function(spec.V)
-    ckpt.read_checkpoint(folder, comm, spec.mesh, spec.u, op, pred)
+    ckpt.read_checkpoint(folder, comm, spec.mesh, {"displacement": spec.u, "predictor": pred},
+                         op)
     assert np.all(np.isfinite(op.state0)) and np.array_equal(op.state0, op.state1)
     assert comm.allreduce(int(np.any(pred.x.array != 0)), op=MPI.MAX)
     row = meta["history"][-1]

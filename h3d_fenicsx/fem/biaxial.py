@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import time
 from pathlib import Path
@@ -408,8 +409,85 @@ HISTORY_COLUMNS = [
 ]
 
 
+#: Settings a continued run must share with its checkpoint (the final strain may change).
+_RESTART_SETTINGS = tuple(f.name for f in dataclasses.fields(BiaxialSettings)
+                          if f.name != "final_axial_strain")
+
+
+class _Checkpoints:
+    """Checkpoints of a biaxial run (:mod:`h3d_fenicsx.fem.checkpoint`): the unknowns
+    (the parts ``u``, ``v``, ``λ`` of a mixed one), the step controller's predictor,
+    the committed material state and, in the JSON part, the history so far."""
+
+    def __init__(self, spec: BiaxialSpecimen, stepper, key: dict):
+        from h3d_fenicsx.fem import checkpoint as ckpt
+
+        self.ckpt, self.spec, self.stepper = ckpt, spec, stepper
+        self.key = dict(key, partition=ckpt.partition_fingerprint(spec.mesh))
+        W = spec.W
+        if spec.mixed:
+            self.unknowns, self.predictor = sg.Parts(W), sg.Parts(W, "predictor_")
+        else:
+            self.unknowns = self.predictor = None
+            self._w, self._pred = spec.w, fem.Function(W, name="predictor")
+
+    def _functions(self, with_predictor: bool, values=None) -> dict:
+        spec = self.spec
+        if spec.mixed:
+            out = dict(self.unknowns.take(spec.w.x.array))
+            if with_predictor:
+                out |= (self.predictor.take(values) if values is not None
+                        else self.predictor.functions)
+            return out
+        if values is not None:
+            self._pred.x.array[:] = values
+        return {"displacement": self._w} | ({"predictor": self._pred} if with_predictor else {})
+
+    def write(self, folder: Path, t: float, step: int, rows: list, ref: dict) -> Path:
+        prev = self.stepper.problem.previous
+        data = dict(self.key, t=t, step=step, next_dt=self.stepper.next_dt,
+                    n_failures=self.stepper.n_failures,
+                    predictor_dt=prev[1] if prev is not None else None, ref=ref, history=rows)
+        functions = self._functions(prev is not None, prev[0] if prev is not None else None)
+        path, _ = self.ckpt.write_checkpoint(folder, self.spec.comm, self.spec.mesh, functions,
+                                             self.spec.operator, data)
+        return path
+
+    def read(self, folder: Path, meta: dict) -> None:
+        spec = self.spec
+        self.ckpt.check_compatible(meta, {"partition": self.key["partition"]})
+        has_pred = bool(meta.get("predictor_dt"))
+        functions = self._functions(has_pred)
+        self.ckpt.read_checkpoint(folder, spec.comm, spec.mesh, functions, spec.operator)
+        if spec.mixed:
+            self.unknowns.put(spec.w.x.array)
+            spec.w.x.scatter_forward()
+        spec.dw.x.array[:] = 0.0
+        if has_pred:
+            values = np.zeros_like(spec.w.x.array)
+            if spec.mixed:
+                self.predictor.put(values)
+            else:
+                values[:] = self._pred.x.array
+            self.stepper.problem.previous = (values, meta["predictor_dt"])
+        self.stepper.dt, self.stepper.n_failures = meta["next_dt"], meta["n_failures"]
+
+
+def restart_key(settings: BiaxialSettings, material: Material, comm, **extra) -> dict:
+    """What a continued run must share with its checkpoint: the settings (but the final
+    strain), the material, its state layout, the number of ranks and ``extra`` (e.g. the
+    description of the initial state and the checksum of a mesh file)."""
+    return {"settings": {k: getattr(settings, k) for k in _RESTART_SETTINGS},
+            "material": json.loads(json.dumps(material.describe(), default=str)),
+            "state_layout": material.state_layout, "n_ranks": comm.size,
+            "initial": json.loads(json.dumps(extra, default=str))}
+
+
 def run_biaxial(comm, settings: BiaxialSettings, material: Material,
-                initial_state, log=None, mesh=None, on_row=None):
+                initial_state, log=None, mesh=None, on_row=None, *,
+                checkpoints: Path | None = None, restart: Path | None = None,
+                checkpoint_every: int | None = None, checkpoint_wall_s: float = 600.0,
+                key_extra: dict | None = None, interrupt_at_step: int | None = None):
     """Run the drained plane-strain biaxial compression from a preloaded state.
 
     Args:
@@ -419,25 +497,70 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         initial_state: A state ``[1, m]`` in equilibrium with an isotropic ``p0`` (e.g.
             from :func:`h3d_fenicsx.point.drivers.isotropic_compression`), copied to
             every point; or ``initial_state(specimen)`` returning ``[n_points, m]``
-            (one state per local point, e.g. with a weaker zone).
+            (one state per local point, e.g. with a weaker zone). Not used when the
+            run continues from ``restart``.
         log: Progress printer (rank 0), default silent.
         mesh: A 2D mesh of the rectangle instead of the structured one.
         on_row: Called as ``on_row(row, specimen)`` after every committed step (and
-            at the start), e.g. to write the row and the fields.
+            at the start; not for the rows of a checkpoint), e.g. to write the row and
+            the fields.
+        checkpoints: A results folder to write checkpoints into (``checkpoints /
+            "checkpoint"``, :mod:`h3d_fenicsx.fem.checkpoint`); None: none.
+        restart: A results folder whose newest checkpoint the run continues from: the
+            same settings (but the final strain), material, initial state
+            (``key_extra``), mesh and number of ranks, or
+            :class:`~h3d_fenicsx.fem.checkpoint.CheckpointError`. The continued run
+            equals the uninterrupted one bit for bit.
+        checkpoint_every: A checkpoint every N committed steps; None: every
+            ``checkpoint_wall_s`` seconds. One is always written at the end (also after
+            a collapse or an interruption) when ``checkpoints`` is given.
+        checkpoint_wall_s: See ``checkpoint_every``.
+        key_extra: Data of the run that a continuation must share (see ``restart``).
+        interrupt_at_step: Test hook: behave as if SIGTERM arrived during this step.
 
     Returns:
         ``(history, specimen, stepper)``, ``history`` mapping column names to arrays
         (row 0: the start of axial loading).
+
+    Raises:
+        StepFailure: The run collapsed (``history`` and ``specimen`` attached).
+        RunInterrupted: SIGINT/SIGTERM/SIGUSR1 (or the hook): stopped at a committed
+            step, after a checkpoint of it (``history`` and ``specimen`` attached).
+        CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
+    from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, agree_on_checkpoint
+
     log = log or (lambda *a, **k: None)
+    settings.validate()
+    key = restart_key(settings, material, comm, **(key_extra or {}))
+    meta = None
+    if restart is not None:  # checked before any work
+        from h3d_fenicsx.fem.checkpoint import open_checkpoint
+
+        folder, meta = open_checkpoint(restart, comm, key)
     t_start = time.perf_counter()
     spec = BiaxialSpecimen(comm, settings, material, mesh=mesh)
     s = settings
     p0 = s.confining_pressure
-    spec.start_from(initial_state(spec) if callable(initial_state) else initial_state)
-    ref = spec.response()
     columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
-    rows: list[dict] = []
+
+    def set_axial(t_a, t_b):
+        spec.top_increment.value = -(t_b - t_a) * s.height
+        spec.pressure.value = p0
+
+    stepper = LoadStepper(spec.solver, spec.w, set_axial, dt=s.axial_step,
+                          dt_min=s.min_axial_step, dt_max=s.max_axial_step or s.axial_step,
+                          grow=s.step_growth, log=log)
+    saver = _Checkpoints(spec, stepper, key) if checkpoints or meta else None
+    if meta is None:
+        spec.start_from(initial_state(spec) if callable(initial_state) else initial_state)
+        ref, rows, t0, first, wall0 = spec.response(), [], 0.0, 1, 0.0
+    else:
+        saver.read(folder, meta)
+        ref, rows, t0 = meta["ref"], list(meta["history"]), meta["t"]
+        first, wall0 = meta["step"] + 1, meta["history"][-1]["wall_s"]
+        log(f"continuing from the checkpoint of step {meta['step']} in {folder} "
+            f"(axial strain {100 * rows[-1]['eps_a']:.4g} %)")
 
     def record(step):
         r = spec.response()
@@ -454,7 +577,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             "event_rounds": step.event_rounds if step else 0,
             "events": step.events if step else 0,
             "reequilibration_cuts": step.reequilibration_cuts if step else 0,
-            "wall_s": time.perf_counter() - t_start,
+            "wall_s": wall0 + time.perf_counter() - t_start,
         }
         row.update({f"avg_{k}": v for k, v in spec.quantity_averages().items()})
         rows.append(row)
@@ -462,26 +585,48 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             on_row(row, spec)
         return row
 
-    record(None)
+    if meta is None:
+        record(None)
+    last = {"t": t0, "step": first - 1, "saved_step": None if meta is None else first - 1,
+            "saved_wall": time.perf_counter()}
 
-    def set_axial(t_a, t_b):
-        spec.top_increment.value = -(t_b - t_a) * s.height
-        spec.pressure.value = p0
+    def save() -> Path:
+        t_ck = time.perf_counter()
+        path = saver.write(checkpoints, last["t"], last["step"], rows, ref)
+        last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
+        spec.timers.add("checkpoint", time.perf_counter() - t_ck)
+        log(f"checkpoint of step {last['step']} written to {path} "
+            f"({time.perf_counter() - t_ck:.1f} s)")
+        return path
 
     def on_step(step):
         row = record(step)
+        last["t"], last["step"] = step.t, step.index
         log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} "
             f"kPa  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}  "
             f"events {step.events:4d}  wall {row['wall_s']:7.1f} s")
+        if checkpoints is None:
+            return
+        write, halt = agree_on_checkpoint(
+            comm, stop, step.index, every=checkpoint_every, wall_s=checkpoint_wall_s,
+            since_saved_s=time.perf_counter() - last["saved_wall"],
+            interrupt_at_step=interrupt_at_step)
+        if write:
+            path = save()
+            if halt:
+                why = stop.requested or "the test hook"
+                raise RunInterrupted(f"stopped after step {step.index} on {why}", path,
+                                     step.index)
 
-    stepper = LoadStepper(spec.solver, spec.w, set_axial, dt=s.axial_step,
-                          dt_min=s.min_axial_step, dt_max=s.max_axial_step or s.axial_step,
-                          grow=s.step_growth, log=log)
     failure = None
-    try:
-        stepper.run(0.0, s.final_axial_strain, on_step=on_step)
-    except StepFailure as exc:
-        failure = exc
+    with StopRequest() as stop:
+        try:
+            stepper.run(t0, s.final_axial_strain, on_step=on_step, first_index=first)
+        except (StepFailure, RunInterrupted) as exc:
+            failure = exc
+        if (checkpoints is not None and not isinstance(failure, RunInterrupted)
+                and last["saved_step"] != last["step"]):
+            save()  # the end of the run, or its last committed step
     history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
     if failure is not None:
         failure.history, failure.specimen = history, spec

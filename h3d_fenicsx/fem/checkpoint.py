@@ -158,19 +158,21 @@ def folder_size(path: Path) -> int:
     return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
 
 
-def write_checkpoint(results: Path, comm, mesh, u, operator, meta: dict,
-                     predictor=None) -> tuple[Path, int]:
+def write_checkpoint(results: Path, comm, mesh, functions, operator, meta: dict
+                     ) -> tuple[Path, int]:
     """Write a checkpoint atomically into ``results/checkpoint``.
 
     Args:
         results: The results folder.
         comm: The communicator.
-        mesh: The mesh (read from its input file).
-        u: The committed displacement.
+        mesh: The mesh (the mesh of its input file, or a built-in one rebuilt the same).
+        functions: ``{name: Function}`` to restore, e.g. ``{"displacement": u}`` and the
+            step controller's Newton predictor; each a function on a (blocked) Lagrange
+            or DG space of ``mesh`` (the parts of a mixed function are written one by
+            one, :func:`h3d_fenicsx.fem.second_gradient.parts`).
         operator: The :class:`~h3d_fenicsx.fem.operator.MaterialOperator` (committed
             state ``state0``).
         meta: JSON-serialisable run data (see the module docstring).
-        predictor: A Function holding the step controller's Newton predictor, or None.
 
     Returns:
         The checkpoint folder and its size in bytes.
@@ -185,9 +187,8 @@ def write_checkpoint(results: Path, comm, mesh, u, operator, meta: dict,
     comm.barrier()
     bp = new / "state.bp"
     adios4dolfinx.write_mesh_input_order(bp, mesh)
-    adios4dolfinx.write_function_on_input_mesh(bp, u, name="displacement")
-    if predictor is not None:
-        adios4dolfinx.write_function_on_input_mesh(bp, predictor, name="predictor")
+    for name, function in functions.items():
+        adios4dolfinx.write_function_on_input_mesh(bp, function, name=name)
     _write_state(bp, comm, mesh, operator.state0, operator.points_per_cell)
     comm.barrier()
     pause = os.environ.get("H3D_TEST_CHECKPOINT_PAUSE")  # test hook: a kill lands here
@@ -289,10 +290,17 @@ def load_meta(folder: Path) -> dict:
     return data
 
 
-def read_checkpoint(folder: Path, comm, mesh, u, operator, predictor=None) -> None:
-    """Restore ``u``, the committed material state and (optionally) the predictor.
+def read_checkpoint(folder: Path, comm, mesh, functions, operator) -> None:
+    """Restore the functions of :func:`write_checkpoint` and the committed material state.
 
     The caller has checked the JSON part against the run (:func:`check_compatible`).
+
+    Args:
+        folder: The checkpoint folder.
+        comm: The communicator.
+        mesh: The mesh, read or built as for the checkpointed run.
+        functions: ``{name: Function}`` to read into (a subset of what was written).
+        operator: The material operator (``state0`` and ``state1`` are set).
 
     Raises:
         CheckpointError: the BP file is truncated or does not fit the mesh.
@@ -302,11 +310,9 @@ def read_checkpoint(folder: Path, comm, mesh, u, operator, predictor=None) -> No
     bp = Path(folder) / "state.bp"
     error = None
     try:
-        adios4dolfinx.read_function(bp, u, name="displacement")
-        u.x.scatter_forward()
-        if predictor is not None:
-            adios4dolfinx.read_function(bp, predictor, name="predictor")
-            predictor.x.scatter_forward()
+        for name, function in functions.items():
+            adios4dolfinx.read_function(bp, function, name=name)
+            function.x.scatter_forward()
         _read_state(bp, comm, mesh, operator.state0, operator.points_per_cell)
     except CheckpointError as exc:
         error = str(exc)
@@ -317,6 +323,33 @@ def read_checkpoint(folder: Path, comm, mesh, u, operator, predictor=None) -> No
     if first:
         raise CheckpointError(first)
     operator.set_state(operator.state0.copy())
+
+
+def open_checkpoint(restart: Path, comm, key: dict) -> tuple[Path, dict]:
+    """The newest complete checkpoint of a results folder and its JSON part, its files
+    verified (rank 0) and checked against the run about to continue (every rank).
+
+    Args:
+        restart: The results folder.
+        comm: The communicator.
+        key: What the run must share with the checkpoint (:func:`check_compatible`).
+
+    Raises:
+        CheckpointError: none, unreadable, altered, or of another run (on every rank).
+    """
+    folder = find_checkpoint(restart)
+    meta, error = None, None
+    if comm.rank == 0:
+        try:
+            meta = load_meta(folder)
+            verify_files(folder, meta)
+        except CheckpointError as exc:
+            error = str(exc)
+    meta, error = comm.bcast((meta, error), root=0)
+    if error:
+        raise CheckpointError(error)
+    check_compatible(meta, key)
+    return folder, meta
 
 
 def check_compatible(meta: dict, expected: dict) -> None:

@@ -50,6 +50,7 @@ import dataclasses
 import math
 
 import basix.ufl
+import numpy as np
 import ufl
 from dolfinx import fem
 
@@ -173,3 +174,34 @@ def internal_work(law: SecondGradientLaw, operator, w0: fem.Function, dw: fem.Fu
 def totals(w0: fem.Function, dw) -> tuple:
     """``split(w0) + split(dw)``: the total (u, v, λ) of a step."""
     return tuple(a + b for a, b in zip(ufl.split(w0), ufl.split(dw), strict=True))
+
+
+class Parts:
+    """The fields of a mixed function as functions of their own (collapsed) spaces.
+
+    adios4dolfinx writes and reads functions of one (blocked) element; a checkpoint of
+    a mixed ``w`` holds its parts ``u``, ``v`` and ``λ`` one by one. The copies are
+    exact (a permutation of the owned and ghost values).
+
+    Args:
+        W: A :func:`mixed_space` (or any space with sub-spaces).
+        prefix: Prepended to the names of the parts (e.g. ``"predictor_"``).
+    """
+
+    def __init__(self, W: fem.FunctionSpace, prefix: str = ""):
+        self.functions, self._dofs = {}, []
+        for i, name in enumerate(FIELDS[: W.num_sub_spaces]):
+            space, dofs = W.sub(i).collapse()
+            self.functions[prefix + name] = fem.Function(space, name=prefix + name)
+            self._dofs.append(np.asarray(dofs).ravel())
+
+    def take(self, values) -> dict[str, fem.Function]:
+        """Copy the array ``values`` of a mixed function into the parts; return them."""
+        for f, dofs in zip(self.functions.values(), self._dofs, strict=True):
+            f.x.array[:] = values[dofs]
+        return self.functions
+
+    def put(self, values) -> None:
+        """Copy the parts back into the array ``values`` of a mixed function."""
+        for f, dofs in zip(self.functions.values(), self._dofs, strict=True):
+            values[dofs] = f.x.array

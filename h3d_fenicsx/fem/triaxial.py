@@ -32,8 +32,6 @@ import functools
 import json
 import math
 import shutil
-import signal
-import threading
 import time
 from pathlib import Path
 
@@ -45,6 +43,7 @@ from mpi4py import MPI
 
 from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
+from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, agree_on_checkpoint
 from h3d_fenicsx.fem.solver import (
     LoadStepper,
     StepFailure,
@@ -266,54 +265,6 @@ class TriaxialSpecimen:
         return vec.array[: self.operator.n_owned_points].copy()
 
 
-class RunInterrupted(RuntimeError):
-    """The run stopped at a committed step on request (SIGINT, SIGTERM or the test hook).
-
-    A checkpoint of that step and the outputs up to it are written.
-
-    Attributes:
-        checkpoint: The checkpoint folder.
-        step: The last committed step.
-    """
-
-    def __init__(self, message: str, checkpoint: Path, step: int):
-        super().__init__(message)
-        self.checkpoint, self.step = checkpoint, step
-
-
-class _StopRequest:
-    """SIGINT, SIGTERM and SIGUSR1 ask the run to stop at the next committed step.
-
-    SIGUSR1 is there for ``mpirun``: Open MPI's ``mpirun`` forwards SIGUSR1 (and SIGUSR2)
-    to the ranks, while on SIGINT/SIGTERM it kills them. A second signal of the same
-    kind stops at once (the default behaviour).
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
-
-    def __init__(self):
-        self.requested = None
-        self._old = {}
-
-    def _handler(self, signum, frame):
-        if self.requested is not None:  # asked twice: stop now
-            signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
-            signal.raise_signal(signum)
-            return
-        self.requested = signal.Signals(signum).name
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in self.SIGNALS:
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        return False
-
-
 #: Settings that a continued run must share with the checkpoint (the others, such as
 #: the final strain, the output cadence and the checkpoint cadence, may change).
 _RESTART_SETTINGS = ("confining_pressure", "axial_step", "min_axial_step", "max_axial_step",
@@ -389,18 +340,7 @@ def run_triaxial(
     key["mesh_sha256"] = file_sha256(settings.mesh)
     meta = None
     if restart is not None:  # checked before the mesh is read
-        folder = ckpt.find_checkpoint(restart)
-        meta, error = None, None
-        if comm.rank == 0:
-            try:
-                meta = ckpt.load_meta(folder)
-                ckpt.verify_files(folder, meta)
-            except ckpt.CheckpointError as exc:
-                error = str(exc)
-        meta, error = comm.bcast((meta, error), root=0)
-        if error:
-            raise ckpt.CheckpointError(error)
-        ckpt.check_compatible(meta, key)
+        folder, meta = ckpt.open_checkpoint(restart, comm, key)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
@@ -440,8 +380,8 @@ def run_triaxial(
     else:
         ckpt.check_compatible(meta, {"partition": partition})
         has_pred = bool(meta.get("predictor_dt"))
-        ckpt.read_checkpoint(folder, comm, spec.mesh, spec.u, op,
-                             predictor if has_pred else None)
+        functions = {"displacement": spec.u} | ({"predictor": predictor} if has_pred else {})
+        ckpt.read_checkpoint(folder, comm, spec.mesh, functions, op)
         if has_pred:
             stepper.problem.previous = (predictor.x.array.copy(), meta["predictor_dt"])
         ref, t0, first = meta["ref"], meta["t"], meta["step"] + 1
@@ -501,8 +441,8 @@ def run_triaxial(
                     next_dt=stepper.next_dt,
                     n_failures=stepper.n_failures, predictor_dt=prev[1] if prev else None,
                     ref=ref, history=history.rows)
-        path, size = ckpt.write_checkpoint(out, comm, spec.mesh, spec.u, op, data,
-                                           predictor if prev is not None else None)
+        functions = {"displacement": spec.u} | ({"predictor": predictor} if prev else {})
+        path, size = ckpt.write_checkpoint(out, comm, spec.mesh, functions, op, data)
         last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
         spec.timers["checkpoint"] = counted + time.perf_counter() - t_ck
         log(f"checkpoint of step {last['step']} written to {path} ({size / 2**20:.1f} MiB, "
@@ -524,14 +464,13 @@ def run_triaxial(
         if fields is not None and settings.write_every and step.index % settings.write_every == 0:
             fields.write(row["eps_a"])
         spec.timers.add("output", time.perf_counter() - t_out)
-        # The ranks agree on stopping and on checkpoints (rank 0's clock decides the time).
-        wants_stop = stop.requested is not None or step.index == interrupt_at_step
-        due = (step.index % checkpoint_every == 0 if checkpoint_every
-               else time.perf_counter() - last["saved_wall"] >= checkpoint_wall_s)
-        flags = comm.allreduce(int(wants_stop) | 2 * int(due and comm.rank == 0), op=MPI.BOR)
-        if flags:
+        write, halt = agree_on_checkpoint(
+            comm, stop, step.index, every=checkpoint_every, wall_s=checkpoint_wall_s,
+            since_saved_s=time.perf_counter() - last["saved_wall"],
+            interrupt_at_step=interrupt_at_step)
+        if write:
             path = save_checkpoint()
-            if flags & 1:
+            if halt:
                 why = stop.requested or "the test hook"
                 raise RunInterrupted(f"stopped after step {step.index} on {why}", path,
                                      step.index)
@@ -540,7 +479,7 @@ def run_triaxial(
     # Setup without the solves of the isotropic stage (counted in their own timers).
     solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)
     spec.timers.add("setup", time.perf_counter() - t_start - solving)
-    with _StopRequest() as stop:
+    with StopRequest() as stop:
         t_run = time.perf_counter()
         try:
             stepper.run(t0, final, on_step=on_step, first_index=first)
