@@ -138,8 +138,9 @@ def plot_cell_fields(path, polygons: np.ndarray, fields: Mapping[str, np.ndarray
     fig, axes = plt.subplots(1, n, figsize=(2.6 * n + 0.6, min(2.6 * aspect + 1.0, 9.0)),
                              squeeze=False)
     for ax, (name, values) in zip(axes[0], fields.items(), strict=True):
+        # no antialiasing: with it, the seams between cells show as a light hatch
         pc = PolyCollection(mm, array=np.asarray(values), cmap="viridis", edgecolors="face",
-                            linewidths=0.1)
+                            linewidths=0.3, antialiaseds=False)
         ax.add_collection(pc)
         for line in lines:
             ax.plot(1e3 * line[:, 0], 1e3 * line[:, 1], "w--", lw=0.8)

@@ -203,3 +203,16 @@ def test_a_diverged_demo_exits_1_with_its_outputs(tmp_path):
     assert curve["pressure_kPa"].size >= 1
     for name in ("history.csv", "fields.xdmf", "eps_d.png"):
         assert (tmp_path / name).is_file(), name
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
+def test_small_D_on_coarse_cells_gets_more_mumps_workspace(tmp_path):
+    # D = 3.5 N on the n = 4 mesh: MUMPS' first factorisation fails for want of
+    # workspace (INFOG(1) = -9 with ICNTL(14) = 200; the run used to diverge at its first
+    # step). The solver grows the workspace and the step converges at once.
+    result = _demo(tmp_path, "--quick", "--cells-under", "4", "--D", "3.5",
+                   "--final-settlement", "0.25", "--step", "0.25")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "failed" not in result.stdout  # no cut-back: the same step, solved again
+    curve = np.genfromtxt(tmp_path / "load_settlement.csv", delimiter=",", names=True)
+    assert np.isclose(curve["s_over_B"][-1], 0.0025) and curve["pressure_kPa"][-1] > 100.0

@@ -341,6 +341,47 @@ class StepSolver:
                 residual as a solve started from zero would (a good start must not make
                 the tolerance tighter, and so cost iterations).
         """
+        start = self.du.x.array.copy()
+        while True:
+            result = self._solve(reference_norm)
+            if result.converged or not self._more_mumps_workspace():
+                return result
+            self.du.x.array[:] = start  # the same solve again, with more workspace
+
+    #: MUMPS' errors for want of workspace (INFOG(1)): -8 (integer), -9 (real).
+    MUMPS_WORKSPACE_ERRORS = (-8, -9)
+    #: The largest workspace increase tried (ICNTL(14), % of MUMPS' own estimate).
+    MUMPS_MAX_WORKSPACE = 5000
+
+    def _more_mumps_workspace(self) -> bool:
+        """After a factorisation that failed for want of workspace, grow MUMPS' ICNTL(14)
+        four times (up to :attr:`MUMPS_MAX_WORKSPACE`) for this and later solves.
+
+        Saddle points with a small modulus on one block (the second gradient's ``D`` on
+        coarse cells) delay many pivots, past the workspace MUMPS estimated (seen: the
+        footing with D = 3.5 N, INFOG(1) = -9 with ICNTL(14) = 200, solved with 1000).
+        The workspace does not change the arithmetic. INFOG is global: every rank
+        decides the same. Returns whether the solve is worth repeating.
+        """
+        pc = self.problem.solver.getKSP().getPC()
+        if pc.getFactorSolverType() != "mumps":
+            return False
+        factor = pc.getFactorMatrix()
+        if factor.getMumpsInfog(1) not in self.MUMPS_WORKSPACE_ERRORS:
+            return False
+        current = factor.getMumpsIcntl(14)
+        if current >= self.MUMPS_MAX_WORKSPACE:
+            return False
+        # A new factor matrix (analysis included) reads the option; setting ICNTL(14) on
+        # the failed one does not help (measured).
+        prefix = self.problem.solver.getKSP().getOptionsPrefix() or ""
+        PETSc.Options()[f"{prefix}mat_mumps_icntl_14"] = min(4 * max(current, 25),
+                                                             self.MUMPS_MAX_WORKSPACE)
+        pc.reset()
+        self.operator.counters.add("MUMPS workspace increases")
+        return True
+
+    def _solve(self, reference_norm: float | None) -> SolveResult:
         self._norms = []
         t0 = time.perf_counter()
         c0 = self.timers.get("constitutive", 0.0) + self.timers.get("assembly", 0.0)
