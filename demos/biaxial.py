@@ -28,9 +28,12 @@ looser points compress more, at the same stress, so the initial state is in equi
 Writes in ``--output``: ``force_displacement.csv`` (top displacement in mm, platen
 force in N per m of thickness, axial strain, q), ``history.csv`` (every column of
 :func:`h3d_fenicsx.fem.biaxial.run_biaxial`), ``fields.xdmf/.h5`` (displacement,
-stress and the law's per-point quantities as cell averages). Exit status 0: done;
-1: the run collapsed (outputs kept); 2: a bad input (one line naming it, before any
-work).
+stress and the law's per-point quantities as cell averages) and ``checkpoint/``
+(every ``--checkpoint-minutes``, at the end and on SIGINT/SIGTERM/SIGUSR1; ``--restart
+FOLDER`` continues a run from it, bit for bit: same options but the final strain, same
+number of ranks). Exit status 0: done; 1: the run collapsed (outputs kept); 2: a bad
+input (one line naming it, before any work); 3: interrupted (the command that continues
+it is printed).
 
 Also: ``fields_1.png`` .. ``fields_3.png`` (at a quarter, half and three quarters of
 the final strain) and ``fields_end.png``: maps of the deviatoric strain, void ratio,
@@ -44,6 +47,7 @@ the law's mobilised friction and dilatancy angles at the peak
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -56,17 +60,18 @@ from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parame
 #: The default run and the --quick one (cells across the width, how squares are cut,
 #: orientation set, axial strain increment and final strain in %). turned:8x8x8+sym (775
 #: meso-structures) is coarse (its buckling comes in bursts) but affordable: the default
-#: is the h/2 run of the mesh study (1600 triangles, measured 455 s on 2 ranks, loaded).
+#: is the h/2 run of the mesh study (1600 triangles). The --quick mesh (h = 6.25 mm) is
+#: the coarsest on which the band of the default D forms (about 14 mm, 2 cells across).
 DEFAULTS = dict(nx=20, diagonal="right", orientations="turned:8x8x8+sym", step=0.1,
                 final_strain=5.0)
-QUICK = dict(nx=4, diagonal="crossed", orientations="turned:8x8x8+sym", step=0.1,
-             final_strain=6.0)
-#: The second-gradient modulus (N) of the mesh study (demos/report/biaxial_mesh_study.csv):
-#: on h and h/2 it gives the same force to 0.1 % and the same zone width to 4 %, but the
-#: zone (an X) is wider than a quarter of the specimen and on h/4 it turns into one band
-#: along the mesh diagonals. D = 5 N does better (one band on every mesh; h/2 and h/4
-#: within 2.2 % in force and 5 % in width) and is the candidate for this default.
-DEFAULT_D = 8.0
+QUICK = dict(nx=8, diagonal="right", orientations="turned:8x8x8+sym", step=0.1,
+             final_strain=5.0)
+#: The second-gradient modulus (N) chosen by the mesh study
+#: (demos/report/biaxial_mesh_study.csv, README "Mesh study"): one band on h, h/2 and h/4,
+#: 12.1 mm wide on h/2 (under a quarter of the specimen, 4.8 cells across); h/2 and h/4
+#: agree to 2.35 % in force up to twice the peak displacement and 3.4 % in width.
+#: D = 8 N gave a diffuse X wider than W/4, D = 5 N one band 14 mm wide.
+DEFAULT_D = 3.5
 
 
 def parse_arguments(argv=None) -> argparse.Namespace:
@@ -110,10 +115,24 @@ def parse_arguments(argv=None) -> argparse.Namespace:
                              "'uniform:E0', 'disc:X,Y,R,E0' or "
                              "'random:MEAN,STD,LENGTH[,SEED]' (lengths in mm)")
     parser.add_argument("--write-every", type=int, default=10, help="fields every N steps")
-    parser.add_argument("--output", type=Path, default=Path("results/biaxial"),
-                        help="results folder")
+    parser.add_argument("--output", type=Path, default=None,
+                        help="results folder [default: results/biaxial, or the --restart "
+                             "folder]")
+    long = parser.add_argument_group("long runs: checkpoints and restart")
+    long.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                      help="a checkpoint every N load steps [default: every "
+                           "--checkpoint-minutes]; one is always written at the end, after "
+                           "a collapse and on SIGINT/SIGTERM/SIGUSR1")
+    long.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
+                      help="wall time between checkpoints when --checkpoint-every is not given")
+    long.add_argument("--restart", type=Path, default=None, metavar="DIR",
+                      help="continue the run in the results folder DIR from its last "
+                           "checkpoint (same options but --final-strain and the output "
+                           "cadence, same number of ranks)")
     h3d_parameters.add_arguments(parser)
     args = parser.parse_args(argv)
+    if args.output is None:
+        args.output = args.restart if args.restart is not None else Path("results/biaxial")
     preset = QUICK if args.quick else DEFAULTS
     for key in ("nx", "diagonal", "step", "final_strain"):
         if getattr(args, key) is None:
@@ -190,6 +209,11 @@ def check_arguments(args, comm) -> str | None:
         check(0 < args.min_step <= args.step, "min_step", args.min_step, " %",
               "> 0 and <= step")
         check(args.write_every >= 0, "write_every", args.write_every, "", "an integer >= 0")
+        if args.checkpoint_every is not None:
+            check(args.checkpoint_every >= 1, "checkpoint_every", args.checkpoint_every, "",
+                  "an integer >= 1")
+        check(args.checkpoint_minutes > 0, "checkpoint_minutes", args.checkpoint_minutes,
+              " min", "> 0")
         parameters_from_cli(args)
         width, height = args.width, args.height
         if comm.rank == 0 and args.mesh is not None:
@@ -213,6 +237,10 @@ def check_arguments(args, comm) -> str | None:
                              "zones are the physical surfaces of a gmsh mesh")
         if comm.rank == 0:
             check_writable_folder(args.output, f"output = {str(args.output)!r}")
+            if args.restart is not None:
+                from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
+
+                load_meta(find_checkpoint(args.restart))  # complete and readable
     except (ValueError, DriverError) as exc:
         error = str(exc)
     return next((e for e in comm.allgather(error) if e is not None), None)
@@ -257,6 +285,16 @@ def measure(spec, args) -> tuple[dict, object]:
             "median_eps_d": band.base, "band_found": band.found}, band
 
 
+def write_history(out: Path, history: dict, comm) -> None:
+    """``history.csv`` and ``force_displacement.csv`` (mm, N per m of thickness)."""
+    from h3d_fenicsx.fem.biaxial import write_csv
+
+    write_csv(out / "history.csv", history, comm)
+    fd = {"top_displacement_mm": 1e3 * history["top_displacement"],
+          "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
+    write_csv(out / "force_displacement.csv", fd, comm)
+
+
 def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
 
@@ -273,8 +311,10 @@ def main(argv=None) -> int:
     import numpy as np
 
     from h3d_fenicsx.fem import biaxial
+    from h3d_fenicsx.fem.checkpoint import CheckpointError
     from h3d_fenicsx.fem.initial_state import preloaded_states, zone_field
-    from h3d_fenicsx.fem.output import FieldWriter
+    from h3d_fenicsx.fem.output import FieldWriter, file_sha256
+    from h3d_fenicsx.fem.run_control import RunInterrupted, continue_command
     from h3d_fenicsx.fem.solver import StepFailure
     from h3d_fenicsx.law.h3d import H3DMaterial
 
@@ -318,12 +358,26 @@ def main(argv=None) -> int:
         return states
 
     out = args.output
-    state = {"writer": None, "u": None, "rows": 0, "next_picture": 0}
+    state = {"writer": None, "u": None, "rows": 0, "next_picture": 0, "fields": "fields.xdmf"}
+    if args.restart is not None:  # go on with the pictures and fields of the run continued
+        last_eps_a = None
+        if comm.rank == 0:
+            from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
+
+            last_eps_a = load_meta(find_checkpoint(args.restart))["history"][-1]["eps_a"]
+            n = 1
+            while (out / f"fields_restart{n}.xdmf").exists():
+                n += 1
+            state["fields"] = f"fields_restart{n}.xdmf"
+        last_eps_a, state["fields"] = comm.bcast((last_eps_a, state["fields"]), root=0)
+        state["next_picture"] = sum(last_eps_a / settings.final_axial_strain >= k / 4 - 1e-9
+                                    for k in (1, 2, 3))
+    hook = os.environ.get("H3D_TEST_INTERRUPT_AT_STEP")  # test hook: as if SIGTERM came
 
     def on_row(row, spec):
         if state["writer"] is None:
             state["u"] = spec.displacement()
-            state["writer"] = FieldWriter(out / "fields.xdmf", spec.operator, state["u"])
+            state["writer"] = FieldWriter(out / state["fields"], spec.operator, state["u"])
         state["rows"] += 1
         step = int(row["step"])
         if step == 0 or (args.write_every and step % args.write_every == 0):
@@ -340,15 +394,32 @@ def main(argv=None) -> int:
             state["u"].x.array[:] = spec.displacement().x.array
         state["writer"].write(row["eps_a"])
 
+    # What a continued run must share with its checkpoint, besides the settings and law.
+    initial = {"imperfection": args.imperfection, "e0_field": args.e0_field,
+               "zones": args.zones,
+               "mesh_sha256": file_sha256(args.mesh) if args.mesh is not None else None}
     status = 0
     try:
-        history, spec, _ = biaxial.run_biaxial(comm, settings, material, initial_state,
-                                               log=log, mesh=mesh, on_row=on_row)
+        history, spec, _ = biaxial.run_biaxial(
+            comm, settings, material, initial_state, log=log, mesh=mesh, on_row=on_row,
+            checkpoints=out, restart=args.restart, checkpoint_every=args.checkpoint_every,
+            checkpoint_wall_s=60.0 * args.checkpoint_minutes, key_extra=initial,
+            interrupt_at_step=int(hook) if hook else None)
     except StepFailure as exc:
         log(f"the run collapsed: {exc}")
         history, spec, status = exc.history, exc.specimen, 1
-    except ValueError as exc:  # e.g. an e0 field outside the domain (checked collectively)
-        log(f"error: {exc}")
+    except RunInterrupted as exc:
+        write_history(out, exc.history, comm)
+        if state["writer"] is not None:
+            state["writer"].close()
+        command = continue_command(sys.argv[1:], out, comm.size, sys.argv[0])
+        log(f"interrupted: {exc}; checkpoint in {exc.checkpoint}\ncontinue with: {command}")
+        return 3
+    except ValueError as exc:  # an e0 field outside the domain (checked collectively), or
+        # a checkpoint of another run (CheckpointError)
+        what = "cannot continue from " + repr(str(args.restart)) + ": " if isinstance(
+            exc, CheckpointError) else ""
+        log(f"error: {what}{exc}")
         from petsc4py import PETSc
 
         PETSc.Options()["options_left"] = "0"  # the solver never ran: no "Option left" lines
@@ -357,10 +428,7 @@ def main(argv=None) -> int:
         write_fields(spec, {"eps_a": history["eps_a"][-1]})
     if state["writer"] is not None:
         state["writer"].close()
-    biaxial.write_csv(out / "history.csv", history, comm)
-    fd = {"top_displacement_mm": 1e3 * history["top_displacement"],
-          "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
-    biaxial.write_csv(out / "force_displacement.csv", fd, comm)
+    write_history(out, history, comm)
     band, line = measure(spec, args)
     from h3d_fenicsx.fem.band import theory_angles
 

@@ -15,6 +15,14 @@ the side of the squares) with the plain formulation (``D_N = 0``) and ``--D-chos
 ``demos/report/biaxial_mesh_study.csv``. A row whose run collapsed (exit status 1) keeps
 what it measured at its last step. Progress: one line per run, with an estimate of the
 time left from the runs done (each finer mesh costs about 4x the previous one).
+
+At the end, for each D, how the two finest meshes agree (force up to twice the
+displacement of the peak, band width) is printed and written beside the table
+(``*_agreement.json``; ``--compare-only`` recomputes it from the run folders). Each run
+writes a checkpoint every ``--checkpoint-minutes``; after an interruption ``--resume``
+keeps the finished runs and continues the others from their checkpoints (bit for bit:
+``demos/biaxial.py --restart``). ``max_rss_MiB``: the largest resident set of one
+process (one rank) of the study so far.
 """
 
 import argparse
@@ -22,6 +30,7 @@ import csv
 import itertools
 import json
 import math
+import resource
 import subprocess
 import sys
 import time
@@ -32,7 +41,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 COLUMNS = ["h_mm", "D_N", "band_width_mm", "band_angle_deg", "peak_force_N",
            "force_at_2x_peak_disp_N", "cells", "wall_s", "nx", "band_found", "eps_a_at_peak",
-           "final_eps_a", "final_force_N", "status"]
+           "final_eps_a", "final_force_N", "status", "max_rss_MiB"]
 WIDTH_MM = 50.0
 
 
@@ -43,19 +52,37 @@ def force_at(fd, displacement_mm: float) -> float:
 
 
 def run_one(args, nx: int, D: float) -> dict:
+    """One run of demos/biaxial.py (continued from its checkpoint with ``--resume``)."""
     out = args.output / f"nx{nx}_D{D:g}"
+    log = args.output / f"nx{nx}_D{D:g}.log"
     command = [sys.executable, str(HERE / "biaxial.py"), "--quick", "--nx", str(nx),
                "--D", str(D), "--final-strain", str(args.final_strain), "--output", str(out),
-               "--write-every", "0", "--diagonal", args.diagonal]
-    if args.ranks > 1:
-        command = ["mpirun", "-n", str(args.ranks), *command]
-    t0 = time.perf_counter()
-    result = subprocess.run(command, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    (args.output / f"nx{nx}_D{D:g}.log").write_text(result.stdout + result.stderr)
-    if result.returncode not in (0, 1):
-        raise RuntimeError(f"run nx = {nx}, D = {D:g} failed (status {result.returncode}): "
-                           f"{result.stdout[-500:]} {result.stderr[-500:]}")
+               "--write-every", "0", "--diagonal", args.diagonal,
+               "--checkpoint-minutes", str(args.checkpoint_minutes)]
+    done = log.is_file() and (out / "band.json").is_file() and "results in" in log.read_text()
+    if args.resume and done:  # finished before: its results as they are
+        print(f"nx = {nx}, D = {D:g} N: done before, in {out}", flush=True)
+        previous = log.read_text()
+        status = 1 if "the run collapsed" in previous else 0
+        wall = float(previous.rsplit("wall_s=", 1)[-1]) if "wall_s=" in previous else math.nan
+        rss = (float(previous.rsplit("max_rss_MiB=", 1)[-1].split()[0])
+               if "max_rss_MiB=" in previous else math.nan)
+    else:
+        if args.resume and (out / "checkpoint" / "checkpoint.json").is_file():
+            command += ["--restart", str(out)]
+            print(f"nx = {nx}, D = {D:g} N: continuing from {out / 'checkpoint'}", flush=True)
+        if args.ranks > 1:
+            command = ["mpirun", "-n", str(args.ranks), *command]
+        t0 = time.perf_counter()
+        result = subprocess.run(command, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        # RUSAGE_CHILDREN: the largest resident set of any process waited for so far
+        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        log.write_text(result.stdout + result.stderr + f"\nmax_rss_MiB={rss:.0f} wall_s={wall:.1f}")
+        if result.returncode not in (0, 1):
+            raise RuntimeError(f"run nx = {nx}, D = {D:g} failed (status {result.returncode}): "
+                               f"{result.stdout[-500:]} {result.stderr[-500:]}")
+        status = result.returncode
     band = json.loads((out / "band.json").read_text())
     fd = np.genfromtxt(out / "force_displacement.csv", delimiter=",", names=True)
     k = int(np.argmax(fd["force_N_per_m"]))
@@ -68,7 +95,65 @@ def run_one(args, nx: int, D: float) -> dict:
             "eps_a_at_peak": round(float(fd["eps_a"][k]), 5),
             "final_eps_a": round(float(fd["eps_a"][-1]), 5),
             "final_force_N": round(float(fd["force_N_per_m"][-1]), 1),
-            "status": "collapsed" if result.returncode == 1 else "done"}
+            "status": "collapsed" if status == 1 else "done", "max_rss_MiB": round(rss)}
+
+
+def finest_agreement(output: Path, nx_coarse: int, nx_fine: int, D: float) -> dict:
+    """How the two finest meshes of one D agree (issue 13, item 4's criteria).
+
+    The force of the coarser run is interpolated at the displacements of the finer one,
+    up to twice the finer run's displacement at its peak; the difference is relative to
+    the finer run's force at each displacement. Widths are compared from ``band.json``.
+    """
+    runs = {}
+    for nx in (nx_coarse, nx_fine):
+        folder = output / f"nx{nx}_D{D:g}"
+        fd = np.genfromtxt(folder / "force_displacement.csv", delimiter=",", names=True)
+        runs[nx] = (fd, json.loads((folder / "band.json").read_text()))
+    (coarse, band_c), (fine, band_f) = runs[nx_coarse], runs[nx_fine]
+    u, f = fine["top_displacement_mm"], fine["force_N_per_m"]
+    u_end = min(2 * u[int(np.argmax(f))], u[-1], coarse["top_displacement_mm"][-1])
+    at = np.append(u[(u > 0) & (u < u_end)], u_end)  # the fine run's steps, and u_end
+    f_fine = np.interp(at, u, f)
+    rel = np.abs(np.interp(at, coarse["top_displacement_mm"], coarse["force_N_per_m"])
+                 - f_fine) / np.abs(f_fine)
+    at_end = float(rel[-1])
+    return {"D_N": D, "h_mm": [WIDTH_MM / nx_coarse, WIDTH_MM / nx_fine],
+            "max_force_difference": float(rel.max()),
+            "force_difference_at_2x_peak_disp": at_end,
+            "compared_up_to_mm": float(u_end),
+            "band_widths_mm": [band_c["band_width_mm"], band_f["band_width_mm"]],
+            "width_difference": abs(band_c["band_width_mm"] / band_f["band_width_mm"] - 1),
+            "bands_found": [band_c.get("band_found", True), band_f.get("band_found", True)]}
+
+
+def fidelity(orientations: str = "turned:8x8x8+sym", p0: float = 200e3,
+             final: float = 0.05) -> dict:
+    """The study's orientation set against the default one at the material point: the
+    drained plane-strain biaxial test at ``p0`` to ``final`` (0.1 % increments).
+
+    Returns the relative difference of the peaks, the median and largest difference of q
+    over the test (relative to the default set's peak), and the largest difference of
+    eps_v (absolute).
+    """
+    from h3d_fenicsx.law.h3d import H3DMaterial
+    from h3d_fenicsx.law.parameters import default_parameters
+    from h3d_fenicsx.point import drivers
+    from h3d_fenicsx.point.plane_strain import plane_strain_biaxial
+
+    curves = {}
+    for name in (orientations, "default"):
+        law = H3DMaterial(default_parameters().with_overrides(orientations=name, substeps=1))
+        iso = drivers.isotropic_compression(law, p0, 20, axis="x2")
+        r = plane_strain_biaxial(law, iso.state, final, 1e-3, p0, strain=iso.end_strain)
+        curves[name] = (r.meta["q_biaxial"], r.eps_v)
+    (q, v), (q_ref, v_ref) = curves[orientations], curves["default"]
+    peak = q_ref.max()
+    return {"orientations": orientations, "peak_difference": q.max() / peak - 1,
+            "eps_a_peak": [1e-3 * int(np.argmax(q)), 1e-3 * int(np.argmax(q_ref))],
+            "median_q_difference": float(np.median(np.abs(q - q_ref)) / peak),
+            "max_q_difference": float(np.abs(q - q_ref).max() / peak),
+            "max_eps_v_difference": float(np.abs(v - v_ref).max())}
 
 
 def main(argv=None) -> int:
@@ -79,12 +164,25 @@ def main(argv=None) -> int:
                         help="cells across the width, one mesh each [default: 8]")
     parser.add_argument("--mesh-study", action="store_true",
                         help="meshes 10 20 40 with D = 0 and --D-chosen")
-    parser.add_argument("--D-chosen", type=float, default=8.0,
-                        help="the regularised D of the mesh study (N)")
+    parser.add_argument("--D-chosen", type=float, default=3.5,
+                        help="the regularised D of the mesh study (N; demos/biaxial.py's "
+                             "default)")
+    parser.add_argument("--fidelity", action="store_true",
+                        help="no runs: the --quick orientation set against the default one "
+                             "at the material point (plane-strain biaxial, 200 kPa, to 5 %%)")
+    parser.add_argument("--compare-only", action="store_true",
+                        help="no runs: compare the two finest meshes of each D from the "
+                             "folders of an earlier study in --output")
     parser.add_argument("--final-strain", type=float, default=5.0, help="%%")
-    parser.add_argument("--diagonal", choices=["right", "left", "crossed"], default="crossed",
+    parser.add_argument("--diagonal", choices=["right", "left", "crossed"], default="right",
                         help="how each square is cut into triangles (crossed: 4, else 2)")
     parser.add_argument("--ranks", type=int, default=1)
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the runs finished before in --output and continue the "
+                             "unfinished ones from their checkpoints (demos/biaxial.py "
+                             "--restart)")
+    parser.add_argument("--checkpoint-minutes", type=float, default=5.0,
+                        help="wall time between the checkpoints of each run")
     parser.add_argument("--output", type=Path, default=Path("results/biaxial_study"))
     parser.add_argument("--table", type=Path, default=None,
                         help="CSV [default: demos/report/biaxial_D_table.csv, or "
@@ -103,6 +201,11 @@ def main(argv=None) -> int:
     if min(args.nx) < 1:
         print(f"error: nx = {min(args.nx)!r} is not allowed: it must be >= 1")
         return 2
+    if args.compare_only:
+        return report_agreement(args)
+    if args.fidelity:
+        print(json.dumps(fidelity()))
+        return 0
     args.output.mkdir(parents=True, exist_ok=True)
     runs = sorted(itertools.product(args.nx, args.D))
     cost = {nx: (nx / min(args.nx)) ** 2 for nx in args.nx}  # ~ cells
@@ -124,6 +227,30 @@ def main(argv=None) -> int:
             w.writeheader()
             w.writerows(rows)
     print(f"table written to {args.table}")
+    return report_agreement(args)
+
+
+def report_agreement(args) -> int:
+    """Print how the two finest meshes agree for each D and write it beside the table."""
+    if len(args.nx) < 2:
+        return 0
+    nx_coarse, nx_fine = sorted(args.nx)[-2:]
+    results = []
+    for D in args.D:
+        try:
+            a = finest_agreement(args.output, nx_coarse, nx_fine, D)
+        except OSError as exc:
+            print(f"error: cannot compare the meshes of D = {D:g} N: {exc}")
+            return 2
+        results.append(a)
+        print(f"D = {D:g} N, h = {a['h_mm'][0]:g} and {a['h_mm'][1]:g} mm: force within "
+              f"{100 * a['max_force_difference']:.2f} % up to {a['compared_up_to_mm']:.2f} mm "
+              f"({100 * a['force_difference_at_2x_peak_disp']:.2f} % at twice the peak "
+              f"displacement), widths {a['band_widths_mm'][0]:.2f} and "
+              f"{a['band_widths_mm'][1]:.2f} mm ({100 * a['width_difference']:.1f} %)")
+    path = args.table.with_name(args.table.stem + "_agreement.json")
+    path.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"agreement written to {path}")
     return 0
 
 

@@ -129,12 +129,13 @@ def test_band_measure_finds_a_known_band():
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs mpirun itself")
 def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
     # Issue 13, item 6: the regularised biaxial --quick on 1 and 2 ranks, to 1e-8 up to
-    # the peak, the force within 1e-4 after it, the same band measure.
+    # the peak, the force within 1e-4 after it, and the same band (the --quick mesh is
+    # fine enough for the default D's band to form: this must not pass without one).
     runs = {}
     for ranks in (1, 2):
         out = tmp_path / f"r{ranks}"
         command = [sys.executable, str(REPO / "demos" / "biaxial.py"), "--quick",
-                   "--final-strain", "4", "--output", str(out)]
+                   "--write-every", "0", "--output", str(out)]
         if ranks > 1:
             command = ["mpirun", "-n", str(ranks), *command]
         result = subprocess.run(command, capture_output=True, text=True, timeout=600)
@@ -150,15 +151,13 @@ def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
     np.testing.assert_allclose(one["q"][: k + 1], two["q"][: k + 1], rtol=1e-8, atol=1e-8 * P0)
     np.testing.assert_allclose(one["force"], two["force"], rtol=1e-4, atol=1e-4 * P0 * 0.05)
     b1, b2 = json.loads(band1), json.loads(band2)
-    assert b1["band_found"] == b2["band_found"]
+    assert b1["band_found"] and b2["band_found"], (band1, band2)
+    # the same band: inclination, position (offset of its line), width and peak
+    assert b1["band_angle_deg"] == b2["band_angle_deg"]
+    assert abs(b1["band_offset_mm"] - b2["band_offset_mm"]) <= 0.1 * b1["h_mm"]
+    assert b1["band_width_mm"] == pytest.approx(b2["band_width_mm"], rel=1e-3)
+    assert b1["peak_eps_d"] == pytest.approx(b2["peak_eps_d"], rel=1e-3)
     assert b1["median_eps_d"] == pytest.approx(b2["median_eps_d"], rel=1e-3)
-    if b1["band_found"]:  # the same band: inclination, position, width, peak
-        assert b1["band_angle_deg"] == b2["band_angle_deg"]
-        assert abs(b1["band_offset_mm"] - b2["band_offset_mm"]) <= 0.1 * b1["h_mm"]
-        assert abs(b1["band_width_mm"] - b2["band_width_mm"]) <= 1e-3 * b1["band_width_mm"]
-        assert b1["peak_eps_d"] == pytest.approx(b2["peak_eps_d"], rel=1e-3)
-    # (without a band, e.g. on the coarse --quick mesh, the "sharpest line" is any of
-    # several nearly equal ones, and which one is chosen is not a property of the run)
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: a serial computation on arrays")
@@ -180,3 +179,43 @@ def test_theory_angles_from_a_known_peak():
     assert a["psi_peak_deg"] == pytest.approx(10.0, abs=1e-9)
     assert a["coulomb_deg"] == pytest.approx(65.0) and a["roscoe_deg"] == pytest.approx(50.0)
     assert a["arthur_deg"] == pytest.approx(57.5)
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
+def test_demo_interrupted_and_continued_equals_the_uninterrupted_run(tmp_path):
+    # Exit status 3 and the command that continues the run; the continued history equals
+    # the uninterrupted one as written (every column but the wall time).
+    import os
+    import shlex
+
+    args = ["--quick", "--nx", "2", "--imperfection", "25,50,20,0.05", "--final-strain", "1.2",
+            "--write-every", "0"]
+    full = _demo(tmp_path / "full", *args)
+    assert full.returncode == 0, full.stdout[-3000:] + full.stderr[-3000:]
+    env = dict(os.environ, H3D_TEST_INTERRUPT_AT_STEP="3")
+    cut = subprocess.run([sys.executable, str(REPO / "demos" / "biaxial.py"), "--output",
+                          str(tmp_path / "cut"), *args], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert cut.returncode == 3, cut.stdout[-3000:] + cut.stderr[-3000:]
+    line = next(x for x in cut.stdout.splitlines() if x.startswith("continue with: "))
+    command = shlex.split(line.removeprefix("continue with: "))
+    assert command[0] == "python" and command[-2:] == ["--restart", str(tmp_path / "cut")]
+    rest = subprocess.run([sys.executable, *command[1:]], capture_output=True, text=True,
+                          timeout=300, cwd=REPO)
+    assert rest.returncode == 0, rest.stdout[-3000:] + rest.stderr[-3000:]
+    assert "continuing from the checkpoint of step 3" in rest.stdout
+    a = np.genfromtxt(tmp_path / "full" / "history.csv", delimiter=",", names=True)
+    b = np.genfromtxt(tmp_path / "cut" / "history.csv", delimiter=",", names=True)
+    assert len(a) == len(b) > 5
+    for key in a.dtype.names:
+        if key != "wall_s":
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for name in ("band.json", "fields_end.png", "fields_restart1.xdmf"):
+        assert (tmp_path / "cut" / name).is_file(), name
+    # a folder without a checkpoint, or another run's: exit 2 with one line
+    for folder, extra, message in [(tmp_path, [], "holds no complete checkpoint"),
+                                   (tmp_path / "cut", ["--D", "7"], "another settings (D)")]:
+        bad = _demo(tmp_path / "x", *args, *extra, "--restart", str(folder))
+        assert bad.returncode == 2, bad.stdout + bad.stderr
+        lines = bad.stdout.strip().splitlines()
+        assert message in lines[-1] and lines[-1].startswith("error: "), lines
