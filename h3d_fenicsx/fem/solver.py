@@ -341,11 +341,19 @@ class StepSolver:
                 residual as a solve started from zero would (a good start must not make
                 the tolerance tighter, and so cost iterations).
         """
-        start = self.du.x.array.copy()
+        start, grown = self.du.x.array.copy(), False
         while True:
             result = self._solve(reference_norm)
-            if result.converged or not self._more_mumps_workspace():
+            if result.converged:
                 return result
+            if not self._more_mumps_workspace():
+                if grown:
+                    # A new factor that failed otherwise (e.g. INFOG(1) = -10, singular)
+                    # leaves MUMPS unable to refactorise (INFOG(1) = -3 at the next
+                    # solve, seen): start the next solve from a fresh one.
+                    self.problem.solver.getKSP().getPC().reset()
+                return result
+            grown = True
             self.du.x.array[:] = start  # the same solve again, with more workspace
 
     #: MUMPS' errors for want of workspace (INFOG(1)): -8 (integer), -9 (real).
