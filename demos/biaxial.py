@@ -35,7 +35,9 @@ number of ranks). Exit status 0: done; 1: the run collapsed (outputs kept); 2: a
 input (one line naming it, before any work); 3: interrupted (the command that continues
 it is printed).
 
-Also: ``fields_1.png`` .. ``fields_3.png`` (at a quarter, half and three quarters of
+Also: ``force_displacement.png`` (the curve, its peak and twice the peak displacement
+marked, and eps_v), ``history.png`` (q, eps_v, q/p and e against eps_a), ``fields_1.png``
+.. ``fields_3.png`` (at a quarter, half and three quarters of
 the final strain) and ``fields_end.png``: maps of the deviatoric strain, void ratio,
 buckled and sliding fractions (cell averages; the band's centre line at the end);
 ``band.json``: the band's inclination and width (FWHM of the deviatoric strain across
@@ -285,6 +287,36 @@ def measure(spec, args) -> tuple[dict, object]:
             "median_eps_d": band.base, "band_found": band.found}, band
 
 
+def plot_curves(out: Path, history: dict, comm) -> None:
+    """``force_displacement.png`` (the platen force against the top displacement, the peak
+    and twice its displacement marked; eps_v against eps_a) and ``history.png`` (q, eps_v,
+    q/p, e against eps_a; q-p; e-log p)."""
+    from h3d_fenicsx.fem.output import plot_history
+
+    if comm.rank != 0 or len(history["eps_a"]) < 2:
+        return
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    u, f = 1e3 * history["top_displacement"], history["force"] / 1e3
+    k = int(np.argmax(f))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6))
+    a.plot(u, f, "o-", ms=2)
+    a.plot(u[k], f[k], "v", color="C3", label=f"peak {f[k]:.1f} kN/m at {u[k]:.2f} mm")
+    a.axvline(2 * u[k], color="C3", ls=":", lw=1, label="twice the peak displacement")
+    a.set(xlabel="top displacement (mm)", ylabel="platen force (kN per m)")
+    a.legend(fontsize=7)
+    b.plot(100 * history["eps_a"], 100 * history["eps_v"], "o-", ms=2)
+    b.set(xlabel="axial strain eps_a (%)", ylabel="volumetric strain eps_v (%, contraction > 0)")
+    fig.tight_layout()
+    fig.savefig(out / "force_displacement.png", dpi=120)
+    plt.close(fig)
+    plot_history(out / "history.png", history, title="plane-strain biaxial compression")
+
+
 def write_history(out: Path, history: dict, comm) -> None:
     """``history.csv`` and ``force_displacement.csv`` (mm, N per m of thickness)."""
     from h3d_fenicsx.fem.biaxial import write_csv
@@ -429,6 +461,7 @@ def main(argv=None) -> int:
     if state["writer"] is not None:
         state["writer"].close()
     write_history(out, history, comm)
+    plot_curves(out, history, comm)
     band, line = measure(spec, args)
     from h3d_fenicsx.fem.band import theory_angles
 

@@ -100,7 +100,8 @@ def test_quick_demo_runs_past_the_peak(tmp_path):
     assert np.isclose(fd["eps_a"][-1], 0.04)
     k = int(np.argmax(fd["q_Pa"]))
     assert 0 < k < len(fd["q_Pa"]) - 1 and fd["q_Pa"][-1] < 0.95 * fd["q_Pa"][k]
-    for name in ("history.csv", "fields.xdmf", "fields.h5", "band.json"):
+    for name in ("history.csv", "fields.xdmf", "fields.h5", "band.json", "force_displacement.png",
+                 "history.png", "fields_end.png"):
         assert (tmp_path / name).is_file()
 
 
