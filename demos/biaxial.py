@@ -392,16 +392,22 @@ def main(argv=None) -> int:
     out = args.output
     state = {"writer": None, "u": None, "rows": 0, "next_picture": 0, "fields": "fields.xdmf"}
     if args.restart is not None:  # go on with the pictures and fields of the run continued
-        last_eps_a = None
+        last_eps_a, error = None, None
         if comm.rank == 0:
             from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
 
-            last_eps_a = load_meta(find_checkpoint(args.restart))["history"][-1]["eps_a"]
+            try:
+                last_eps_a = load_meta(find_checkpoint(args.restart))["history"][-1]["eps_a"]
+            except (ValueError, KeyError, IndexError, TypeError) as exc:
+                error = f"cannot continue from {str(args.restart)!r}: {exc!r}"
             n = 1
             while (out / f"fields_restart{n}.xdmf").exists():
                 n += 1
             state["fields"] = f"fields_restart{n}.xdmf"
-        last_eps_a, state["fields"] = comm.bcast((last_eps_a, state["fields"]), root=0)
+        last_eps_a, state["fields"], error = comm.bcast((last_eps_a, state["fields"], error))
+        if error is not None:
+            log(f"error: {error}")
+            return 2
         state["next_picture"] = sum(last_eps_a / settings.final_axial_strain >= k / 4 - 1e-9
                                     for k in (1, 2, 3))
     hook = os.environ.get("H3D_TEST_INTERRUPT_AT_STEP")  # test hook: as if SIGTERM came

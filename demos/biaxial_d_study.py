@@ -51,20 +51,30 @@ def force_at(fd, displacement_mm: float) -> float:
     return float(np.interp(displacement_mm, u, f)) if displacement_mm <= u[-1] else math.nan
 
 
+class StudyError(RuntimeError):
+    """A run of the study failed, was interrupted, or cannot be resumed (one line)."""
+
+
 def run_one(args, nx: int, D: float) -> dict:
-    """One run of demos/biaxial.py (continued from its checkpoint with ``--resume``)."""
+    """One run of demos/biaxial.py (kept, or continued from its checkpoint, with
+    ``--resume`` if it was made with the same options)."""
     out = args.output / f"nx{nx}_D{D:g}"
     log = args.output / f"nx{nx}_D{D:g}.log"
+    options = args.output / f"nx{nx}_D{D:g}.json"
     command = [sys.executable, str(HERE / "biaxial.py"), "--quick", "--nx", str(nx),
                "--D", str(D), "--final-strain", str(args.final_strain), "--output", str(out),
                "--write-every", "0", "--diagonal", args.diagonal,
                "--checkpoint-minutes", str(args.checkpoint_minutes)]
+    mine = {"diagonal": args.diagonal, "final_strain": args.final_strain,
+            "ranks": args.ranks}
+    if args.resume and options.is_file() and json.loads(options.read_text()) != mine:
+        raise StudyError(f"cannot resume nx = {nx}, D = {D:g} N: {out} was run with "
+                         f"{options.read_text().strip()}, this study has {json.dumps(mine)}")
     done = log.is_file() and (out / "band.json").is_file() and "results in" in log.read_text()
     if args.resume and done:  # finished before: its results as they are
         print(f"nx = {nx}, D = {D:g} N: done before, in {out}", flush=True)
         previous = log.read_text()
         status = 1 if "the run collapsed" in previous else 0
-        wall = float(previous.rsplit("wall_s=", 1)[-1]) if "wall_s=" in previous else math.nan
         rss = (float(previous.rsplit("max_rss_MiB=", 1)[-1].split()[0])
                if "max_rss_MiB=" in previous else math.nan)
     else:
@@ -73,16 +83,23 @@ def run_one(args, nx: int, D: float) -> dict:
             print(f"nx = {nx}, D = {D:g} N: continuing from {out / 'checkpoint'}", flush=True)
         if args.ranks > 1:
             command = ["mpirun", "-n", str(args.ranks), *command]
+        options.write_text(json.dumps(mine) + "\n")
         t0 = time.perf_counter()
         result = subprocess.run(command, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        part = time.perf_counter() - t0
         # RUSAGE_CHILDREN: the largest resident set of any process waited for so far
         rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        log.write_text(result.stdout + result.stderr + f"\nmax_rss_MiB={rss:.0f} wall_s={wall:.1f}")
+        with log.open("a" if "--restart" in command else "w") as f:  # after the first part
+            f.write(result.stdout + result.stderr + f"\nmax_rss_MiB={rss:.0f} wall_s={part:.1f}\n")
+        if result.returncode == 3:
+            raise StudyError(f"run nx = {nx}, D = {D:g} N was interrupted (checkpoint in "
+                             f"{out / 'checkpoint'}): run the study again with --resume")
         if result.returncode not in (0, 1):
-            raise RuntimeError(f"run nx = {nx}, D = {D:g} failed (status {result.returncode}): "
-                               f"{result.stdout[-500:]} {result.stderr[-500:]}")
+            raise StudyError(f"run nx = {nx}, D = {D:g} N failed (status {result.returncode}):"
+                             f" {result.stdout[-500:]} {result.stderr[-500:]}")
         status = result.returncode
+    # wall time: every part of a continued run (each part's line in the log)
+    wall = sum(float(x.split()[0]) for x in log.read_text().split("wall_s=")[1:])
     band = json.loads((out / "band.json").read_text())
     fd = np.genfromtxt(out / "force_displacement.csv", delimiter=",", names=True)
     k = int(np.argmax(fd["force_N_per_m"]))
@@ -214,7 +231,7 @@ def main(argv=None) -> int:
     for nx, D in runs:
         try:
             rows.append(run_one(args, nx, D))
-        except RuntimeError as exc:
+        except StudyError as exc:
             print(f"error: {exc}")
             return 1
         done += cost[nx]

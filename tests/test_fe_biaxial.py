@@ -220,3 +220,31 @@ def test_demo_interrupted_and_continued_equals_the_uninterrupted_run(tmp_path):
         assert bad.returncode == 2, bad.stdout + bad.stderr
         lines = bad.stdout.strip().splitlines()
         assert message in lines[-1] and lines[-1].startswith("error: "), lines
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the study in a subprocess")
+def test_study_resumes_an_interrupted_run_and_keeps_finished_ones(tmp_path):
+    import os
+
+    study = [sys.executable, str(REPO / "demos" / "biaxial_d_study.py"), "--nx", "2", "--D",
+             "50", "--final-strain", "1", "--output", str(tmp_path / "runs"), "--table",
+             str(tmp_path / "table.csv")]
+
+    def run(*extra, env=None):
+        return subprocess.run([*study, *extra], capture_output=True, text=True, timeout=600,
+                              env=dict(os.environ, **(env or {})))
+
+    cut = run(env={"H3D_TEST_INTERRUPT_AT_STEP": "2"})  # as if the run got SIGTERM
+    assert cut.returncode == 1 and "was interrupted" in cut.stdout and "--resume" in cut.stdout
+    resumed = run("--resume")
+    assert resumed.returncode == 0, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    assert "continuing from" in resumed.stdout
+    log = (tmp_path / "runs" / "nx2_D50.log").read_text()
+    assert "continuing from the checkpoint of step 2" in log and log.count("wall_s=") == 2
+    kept = run("--resume")
+    assert kept.returncode == 0 and "done before" in kept.stdout
+    rows = np.genfromtxt(tmp_path / "table.csv", delimiter=",", names=True, dtype=None,
+                         encoding=None)
+    assert rows["status"] == "done" and np.isclose(rows["final_eps_a"], 0.01)
+    other = run("--resume", "--diagonal", "crossed")
+    assert other.returncode == 1 and "cannot resume nx = 2, D = 50 N" in other.stdout

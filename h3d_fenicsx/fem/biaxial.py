@@ -34,6 +34,7 @@ averages of the stress and of the law's quantities.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -510,7 +511,9 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             same settings (but the final strain), material, initial state
             (``key_extra``), mesh and number of ranks, or
             :class:`~h3d_fenicsx.fem.checkpoint.CheckpointError`. The continued run
-            equals the uninterrupted one bit for bit.
+            equals the uninterrupted one bit for bit on one rank and with the plain
+            formulation (the mixed one on several ranks repeats itself only to about
+            1e-14, restart or not).
         checkpoint_every: A checkpoint every N committed steps; None: every
             ``checkpoint_wall_s`` seconds. One is always written at the end (also after
             a collapse or an interruption) when ``checkpoints`` is given.
@@ -619,7 +622,9 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
                                      step.index)
 
     failure = None
-    with StopRequest() as stop:
+    # Signals stop the run at a committed step only when there is a checkpoint to write;
+    # without one they keep their usual meaning (Ctrl-C stops at once).
+    with StopRequest() if checkpoints is not None else contextlib.nullcontext() as stop:
         try:
             stepper.run(t0, s.final_axial_strain, on_step=on_step, first_index=first)
         except (StepFailure, RunInterrupted) as exc:

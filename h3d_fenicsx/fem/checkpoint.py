@@ -2,8 +2,9 @@
 
 A checkpoint is a folder ``checkpoint/`` in the results folder with
 
-* ``state.bp`` (ADIOS2, BP4): the mesh in input order and the displacement ``u``
-  (and the Newton predictor of the step controller) written by adios4dolfinx
+* ``state.bp`` (ADIOS2, BP4): the mesh in input order and the unknowns by name (the
+  displacement ``u``, or the parts ``u``, ``v``, ``λ`` of a mixed function; and the
+  Newton predictor of the step controller) written by adios4dolfinx
   (:func:`adios4dolfinx.write_mesh_input_order`,
   :func:`adios4dolfinx.write_function_on_input_mesh`), and the committed material
   state of every owned quadrature point, ``material_state[n_points, m]``, written
@@ -169,7 +170,7 @@ def write_checkpoint(results: Path, comm, mesh, functions, operator, meta: dict
         functions: ``{name: Function}`` to restore, e.g. ``{"displacement": u}`` and the
             step controller's Newton predictor; each a function on a (blocked) Lagrange
             or DG space of ``mesh`` (the parts of a mixed function are written one by
-            one, :func:`h3d_fenicsx.fem.second_gradient.parts`).
+            one, :class:`h3d_fenicsx.fem.second_gradient.Parts`).
         operator: The :class:`~h3d_fenicsx.fem.operator.MaterialOperator` (committed
             state ``state0``).
         meta: JSON-serialisable run data (see the module docstring).

@@ -341,53 +341,56 @@ class StepSolver:
                 residual as a solve started from zero would (a good start must not make
                 the tolerance tighter, and so cost iterations).
         """
-        start, grown = self.du.x.array.copy(), False
-        while True:
-            result = self._solve(reference_norm)
-            if result.converged:
-                return result
-            if not self._more_mumps_workspace():
-                if grown:
-                    # A new factor that failed otherwise (e.g. INFOG(1) = -10, singular)
-                    # leaves MUMPS unable to refactorise (INFOG(1) = -3 at the next
-                    # solve, seen): start the next solve from a fresh one.
+        start = self.du.x.array.copy()
+        options = PETSc.Options(self.problem.solver.getKSP().getOptionsPrefix() or "")
+        before = options.getString("mat_mumps_icntl_14", None)
+        grown = False
+        try:
+            while True:
+                result = self._solve(reference_norm)
+                if result.converged:
+                    return result
+                info, workspace = self._failed_mumps_factorisation()
+                if info:
+                    # MUMPS cannot refactorise after a failed factorisation (INFOG(1) = -3
+                    # at the next solve, seen): the next solve starts from a new factor.
                     self.problem.solver.getKSP().getPC().reset()
-                return result
-            grown = True
-            self.du.x.array[:] = start  # the same solve again, with more workspace
+                    self._factorised = False
+                if (info not in self.MUMPS_WORKSPACE_ERRORS
+                        or workspace >= self.MUMPS_MAX_WORKSPACE):
+                    return result
+                # The new factor reads ICNTL(14) from the options (setting it on the
+                # failed factor does not help, measured); only while this solve lasts.
+                options["mat_mumps_icntl_14"] = min(4 * max(workspace, 25),
+                                                    self.MUMPS_MAX_WORKSPACE)
+                grown = True
+                self.operator.counters.add("MUMPS workspace increases")
+                self.du.x.array[:] = start  # the same solve again, with more workspace
+        finally:
+            if grown:
+                if before is None:
+                    options.delValue("mat_mumps_icntl_14")
+                else:
+                    options["mat_mumps_icntl_14"] = before
 
-    #: MUMPS' errors for want of workspace (INFOG(1)): -8 (integer), -9 (real).
+    #: MUMPS' errors for want of workspace (INFOG(1)): -8 (integer), -9 (real). Saddle
+    #: points with a small modulus on one block (the second gradient's ``D`` on coarse
+    #: cells) delay many pivots, past the workspace MUMPS estimated (seen: the footing
+    #: with D = 3.5 N, INFOG(1) = -9 with ICNTL(14) = 200, solved with 800). :meth:`solve`
+    #: then repeats the solve with four times the workspace, up to
+    #: :attr:`MUMPS_MAX_WORKSPACE` %; the workspace does not change the arithmetic.
     MUMPS_WORKSPACE_ERRORS = (-8, -9)
-    #: The largest workspace increase tried (ICNTL(14), % of MUMPS' own estimate).
     MUMPS_MAX_WORKSPACE = 5000
 
-    def _more_mumps_workspace(self) -> bool:
-        """After a factorisation that failed for want of workspace, grow MUMPS' ICNTL(14)
-        four times (up to :attr:`MUMPS_MAX_WORKSPACE`) for this and later solves.
-
-        Saddle points with a small modulus on one block (the second gradient's ``D`` on
-        coarse cells) delay many pivots, past the workspace MUMPS estimated (seen: the
-        footing with D = 3.5 N, INFOG(1) = -9 with ICNTL(14) = 200, solved with 1000).
-        The workspace does not change the arithmetic. INFOG is global: every rank
-        decides the same. Returns whether the solve is worth repeating.
-        """
+    def _failed_mumps_factorisation(self) -> tuple[int, int]:
+        """``(INFOG(1), ICNTL(14))`` of a MUMPS factor whose factorisation failed, or
+        ``(0, 0)`` (none failed, or not MUMPS). INFOG is global: the same on every rank."""
         pc = self.problem.solver.getKSP().getPC()
         if pc.getFactorSolverType() != "mumps":
-            return False
+            return 0, 0
         factor = pc.getFactorMatrix()
-        if factor.getMumpsInfog(1) not in self.MUMPS_WORKSPACE_ERRORS:
-            return False
-        current = factor.getMumpsIcntl(14)
-        if current >= self.MUMPS_MAX_WORKSPACE:
-            return False
-        # A new factor matrix (analysis included) reads the option; setting ICNTL(14) on
-        # the failed one does not help (measured).
-        prefix = self.problem.solver.getKSP().getOptionsPrefix() or ""
-        PETSc.Options()[f"{prefix}mat_mumps_icntl_14"] = min(4 * max(current, 25),
-                                                             self.MUMPS_MAX_WORKSPACE)
-        pc.reset()
-        self.operator.counters.add("MUMPS workspace increases")
-        return True
+        info = factor.getMumpsInfog(1)
+        return (info, factor.getMumpsIcntl(14)) if info < 0 else (0, 0)
 
     def _solve(self, reference_norm: float | None) -> SolveResult:
         self._norms = []
@@ -413,6 +416,7 @@ class StepSolver:
         self.timers.add("linear solve and other", elapsed - spent)
         ok = reason in ACCEPTED_REASONS and (ksp_reason > 0 or its == 0)
         ok = ok and bool(np.isfinite(self.du.x.array).all())
+        ok = self.du.function_space.mesh.comm.allreduce(ok, op=MPI.LAND)  # one verdict
         return SolveResult(ok, its, reason, ksp_reason, list(self._norms))
 
 
