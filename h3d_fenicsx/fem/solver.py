@@ -343,7 +343,8 @@ class StepSolver:
         """
         start = self.du.x.array.copy()
         options = PETSc.Options(self.problem.solver.getKSP().getOptionsPrefix() or "")
-        before = options.getString("mat_mumps_icntl_14", None)
+        name = "mat_mumps_icntl_14"
+        before = options.getString(name) if options.hasName(name) else None
         grown = False
         try:
             while True:
@@ -361,17 +362,16 @@ class StepSolver:
                     return result
                 # The new factor reads ICNTL(14) from the options (setting it on the
                 # failed factor does not help, measured); only while this solve lasts.
-                options["mat_mumps_icntl_14"] = min(4 * max(workspace, 25),
-                                                    self.MUMPS_MAX_WORKSPACE)
+                options[name] = min(4 * max(workspace, 25), self.MUMPS_MAX_WORKSPACE)
                 grown = True
                 self.operator.counters.add("MUMPS workspace increases")
                 self.du.x.array[:] = start  # the same solve again, with more workspace
         finally:
             if grown:
                 if before is None:
-                    options.delValue("mat_mumps_icntl_14")
+                    options.delValue(name)
                 else:
-                    options["mat_mumps_icntl_14"] = before
+                    options[name] = before
 
     #: MUMPS' errors for want of workspace (INFOG(1)): -8 (integer), -9 (real). Saddle
     #: points with a small modulus on one block (the second gradient's ``D`` on coarse
