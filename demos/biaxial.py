@@ -56,6 +56,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from h3d_fenicsx.fem.run_control import add_restart_arguments
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
 
@@ -117,20 +118,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
                              "'uniform:E0', 'disc:X,Y,R,E0' or "
                              "'random:MEAN,STD,LENGTH[,SEED]' (lengths in mm)")
     parser.add_argument("--write-every", type=int, default=10, help="fields every N steps")
-    parser.add_argument("--output", type=Path, default=None,
-                        help="results folder [default: results/biaxial, or the --restart "
-                             "folder]")
-    long = parser.add_argument_group("long runs: checkpoints and restart")
-    long.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                      help="a checkpoint every N load steps [default: every "
-                           "--checkpoint-minutes]; one is always written at the end, after "
-                           "a collapse and on SIGINT/SIGTERM/SIGUSR1")
-    long.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
-                      help="wall time between checkpoints when --checkpoint-every is not given")
-    long.add_argument("--restart", type=Path, default=None, metavar="DIR",
-                      help="continue the run in the results folder DIR from its last "
-                           "checkpoint (same options but --final-strain and the output "
-                           "cadence, same number of ranks)")
+    add_restart_arguments(parser, "results/biaxial")
     h3d_parameters.add_arguments(parser)
     args = parser.parse_args(argv)
     if args.output is None:

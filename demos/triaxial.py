@@ -50,6 +50,7 @@ from mpi4py import MPI
 
 # The finite element modules (DOLFINx, PETSc) are imported in main() once the options
 # have passed the checks: a bad input is refused without their start-up time.
+from h3d_fenicsx.fem.run_control import add_restart_arguments
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.orientations import ALIASES
@@ -93,19 +94,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--degree", type=int, default=None,
                         help=f"displacement degree [default: {DEFAULTS['degree']}]")
     parser.add_argument("--write-every", type=int, default=25, help="fields every N steps")
-    parser.add_argument("--output", type=Path, default=None,
-                        help="results folder [default: results, or the --restart folder]")
-    long = parser.add_argument_group("long runs: checkpoints and restart")
-    long.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                      help="write a checkpoint every N load steps [default: every "
-                           "--checkpoint-minutes of wall time]; one is always written at the "
-                           "end, after a failure, and on SIGINT/SIGTERM")
-    long.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
-                      help="wall time between checkpoints when --checkpoint-every is not given")
-    long.add_argument("--restart", type=Path, default=None, metavar="DIR",
-                      help="continue the run stored in the results folder DIR from its last "
-                           "checkpoint (same mesh, parameters and number of ranks; the final "
-                           "strain and the output cadence may change)")
+    add_restart_arguments(parser, "results")
     h3d_parameters.add_arguments(parser)
     elastic = parser.add_argument_group("linear elastic law (--material elastic)")
     elastic.add_argument("--young", type=float, default=50.0, help="Young's modulus E (MPa)")

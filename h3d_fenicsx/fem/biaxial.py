@@ -425,31 +425,33 @@ class _Checkpoints:
 
         self.ckpt, self.spec, self.stepper = ckpt, spec, stepper
         self.key = dict(key, partition=ckpt.partition_fingerprint(spec.mesh))
-        W = spec.W
         if spec.mixed:
-            self.unknowns, self.predictor = sg.Parts(W), sg.Parts(W, "predictor_")
+            self.unknowns = sg.Parts(spec.W)
+            self.predictor = self.unknowns.renamed("predictor_")
         else:
-            self.unknowns = self.predictor = None
-            self._w, self._pred = spec.w, fem.Function(W, name="predictor")
+            self._pred = fem.Function(spec.W, name="predictor")
 
-    def _functions(self, with_predictor: bool, values=None) -> dict:
+    def _unknowns(self, fill: bool) -> dict:
+        """The functions of the unknowns by name (``fill``: with the values of ``w``)."""
         spec = self.spec
-        if spec.mixed:
-            out = dict(self.unknowns.take(spec.w.x.array))
-            if with_predictor:
-                out |= (self.predictor.take(values) if values is not None
-                        else self.predictor.functions)
-            return out
+        if not spec.mixed:
+            return {"displacement": spec.w}
+        return self.unknowns.take(spec.w.x.array) if fill else self.unknowns.functions
+
+    def _predictor(self, values=None) -> dict:
+        """The functions of the predictor by name (filled from ``values`` if given)."""
+        if self.spec.mixed:
+            return self.predictor.take(values) if values is not None else self.predictor.functions
         if values is not None:
             self._pred.x.array[:] = values
-        return {"displacement": self._w} | ({"predictor": self._pred} if with_predictor else {})
+        return {"predictor": self._pred}
 
     def write(self, folder: Path, t: float, step: int, rows: list, ref: dict) -> Path:
         prev = self.stepper.problem.previous
         data = dict(self.key, t=t, step=step, next_dt=self.stepper.next_dt,
                     n_failures=self.stepper.n_failures,
                     predictor_dt=prev[1] if prev is not None else None, ref=ref, history=rows)
-        functions = self._functions(prev is not None, prev[0] if prev is not None else None)
+        functions = self._unknowns(True) | (self._predictor(prev[0]) if prev else {})
         path, _ = self.ckpt.write_checkpoint(folder, self.spec.comm, self.spec.mesh, functions,
                                              self.spec.operator, data)
         return path
@@ -458,7 +460,7 @@ class _Checkpoints:
         spec = self.spec
         self.ckpt.check_compatible(meta, {"partition": self.key["partition"]})
         has_pred = bool(meta.get("predictor_dt"))
-        functions = self._functions(has_pred)
+        functions = self._unknowns(False) | (self._predictor() if has_pred else {})
         self.ckpt.read_checkpoint(folder, spec.comm, spec.mesh, functions, spec.operator)
         if spec.mixed:
             self.unknowns.put(spec.w.x.array)
@@ -531,7 +533,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             step, after a checkpoint of it (``history`` and ``specimen`` attached).
         CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
-    from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, agree_on_checkpoint
+    from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
 
     log = log or (lambda *a, **k: None)
     settings.validate()
@@ -610,16 +612,10 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             f"events {step.events:4d}  wall {row['wall_s']:7.1f} s")
         if checkpoints is None:
             return
-        write, halt = agree_on_checkpoint(
-            comm, stop, step.index, every=checkpoint_every, wall_s=checkpoint_wall_s,
-            since_saved_s=time.perf_counter() - last["saved_wall"],
-            interrupt_at_step=interrupt_at_step)
-        if write:
-            path = save()
-            if halt:
-                why = stop.requested or "the test hook"
-                raise RunInterrupted(f"stopped after step {step.index} on {why}", path,
-                                     step.index)
+        checkpoint_or_stop(comm, stop, step.index, save, every=checkpoint_every,
+                           wall_s=checkpoint_wall_s,
+                           since_saved_s=time.perf_counter() - last["saved_wall"],
+                           interrupt_at_step=interrupt_at_step)
 
     failure = None
     # Signals stop the run at a committed step only when there is a checkpoint to write;

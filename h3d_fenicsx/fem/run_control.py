@@ -76,16 +76,18 @@ def continue_command(argv: list[str], output, ranks: int, program: str) -> str:
     return (f"mpirun -n {ranks} " if ranks > 1 else "") + shlex.join(words)
 
 
-def agree_on_checkpoint(comm, stop: StopRequest, step: int, *, every: int | None,
-                        wall_s: float, since_saved_s: float,
-                        interrupt_at_step: int | None = None) -> tuple[bool, bool]:
-    """After committed step ``step``: ``(write a checkpoint, then stop)``, the same on
+def checkpoint_or_stop(comm, stop: StopRequest, step: int, save, *, every: int | None,
+                       wall_s: float, since_saved_s: float,
+                       interrupt_at_step: int | None = None) -> None:
+    """After committed step ``step``: ``save()`` a checkpoint when one is due or a stop
+    was asked for, then raise :class:`RunInterrupted` in the second case; the same on
     every rank (rank 0's clock decides when ``wall_s`` has passed).
 
     Args:
         comm: The communicator.
         stop: The run's :class:`StopRequest` (a signal asks to stop).
         step: The committed step.
+        save: Writes the checkpoint (collective) and returns its folder.
         every: A checkpoint every N steps; None: every ``wall_s`` seconds.
         wall_s: See ``every``.
         since_saved_s: Seconds since the last checkpoint.
@@ -96,4 +98,28 @@ def agree_on_checkpoint(comm, stop: StopRequest, step: int, *, every: int | None
     wants_stop = stop.requested is not None or step == interrupt_at_step
     due = step % every == 0 if every else since_saved_s >= wall_s
     flags = comm.allreduce(int(wants_stop) | 2 * int(due and comm.rank == 0), op=MPI.BOR)
-    return bool(flags), bool(flags & 1)
+    if flags:
+        path = save()
+        if flags & 1:
+            why = stop.requested or "the test hook"
+            raise RunInterrupted(f"stopped after step {step} on {why}", path, step)
+
+
+def add_restart_arguments(parser, default_output: str) -> None:
+    """``--output`` and the checkpoint options (``--checkpoint-every``,
+    ``--checkpoint-minutes``, ``--restart``) of a demo whose run writes checkpoints."""
+    parser.add_argument("--output", type=Path, default=None,
+                        help=f"results folder [default: {default_output}, or the --restart "
+                             "folder]")
+    group = parser.add_argument_group("long runs: checkpoints and restart")
+    group.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                       help="write a checkpoint every N load steps [default: every "
+                            "--checkpoint-minutes of wall time]; one is always written at "
+                            "the end, after a failure, and on SIGINT/SIGTERM/SIGUSR1")
+    group.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
+                       help="wall time between checkpoints when --checkpoint-every is not "
+                            "given")
+    group.add_argument("--restart", type=Path, default=None, metavar="DIR",
+                       help="continue the run stored in the results folder DIR from its "
+                            "last checkpoint (same mesh, parameters and number of ranks; the "
+                            "final strain and the output cadence may change)")

@@ -195,6 +195,14 @@ class Parts:
             self.functions[prefix + name] = fem.Function(space, name=prefix + name)
             self._dofs.append(np.asarray(dofs).ravel())
 
+    def renamed(self, prefix: str) -> Parts:
+        """Parts of the same spaces (and dof maps, not collapsed again) under other names."""
+        other = Parts.__new__(Parts)
+        other._dofs = self._dofs
+        other.functions = {prefix + name: fem.Function(f.function_space, name=prefix + name)
+                           for name, f in self.functions.items()}
+        return other
+
     def take(self, values) -> dict[str, fem.Function]:
         """Copy the array ``values`` of a mixed function into the parts; return them."""
         for f, dofs in zip(self.functions.values(), self._dofs, strict=True):

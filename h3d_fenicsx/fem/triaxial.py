@@ -43,7 +43,7 @@ from mpi4py import MPI
 
 from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, agree_on_checkpoint
+from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
 from h3d_fenicsx.fem.solver import (
     LoadStepper,
     StepFailure,
@@ -464,16 +464,10 @@ def run_triaxial(
         if fields is not None and settings.write_every and step.index % settings.write_every == 0:
             fields.write(row["eps_a"])
         spec.timers.add("output", time.perf_counter() - t_out)
-        write, halt = agree_on_checkpoint(
-            comm, stop, step.index, every=checkpoint_every, wall_s=checkpoint_wall_s,
-            since_saved_s=time.perf_counter() - last["saved_wall"],
-            interrupt_at_step=interrupt_at_step)
-        if write:
-            path = save_checkpoint()
-            if halt:
-                why = stop.requested or "the test hook"
-                raise RunInterrupted(f"stopped after step {step.index} on {why}", path,
-                                     step.index)
+        checkpoint_or_stop(comm, stop, step.index, save_checkpoint, every=checkpoint_every,
+                           wall_s=checkpoint_wall_s,
+                           since_saved_s=time.perf_counter() - last["saved_wall"],
+                           interrupt_at_step=interrupt_at_step)
 
     failure = None
     # Setup without the solves of the isotropic stage (counted in their own timers).
