@@ -23,6 +23,10 @@ serial one, on the sliding state with the tangent. The last line is JSON (``--js
 prints only it): M active updates per second and core, the memory of the state, the
 number of threads and their speed-up.
 
+With ``--renewal turnover`` (issue 11) the states are those of that law, and the renewal
+(once per committed step) is timed on the sliding state: key ``renewal`` of the JSON line,
+M active meso-structures renewed per second and core.
+
 Usage: python demos/benchmark_kernel.py [--points N] [--repeat R] [--json] [law options]
 """
 
@@ -97,11 +101,29 @@ def time_kernel(mat, state, de, n, repeat, tangent):
     return active / cpu / 1e6, active / wall / 1e6
 
 
+def time_renewal(mat, state, n, repeat):
+    """M active meso-structures per second and core of the renewal (issue 11), on fresh
+    copies (a renewal consumes its drive: a second call on the same state does nothing)."""
+    s0 = np.ascontiguousarray(np.repeat(state, n, axis=0))
+    # the drive: the strain of the last step, as after a committed step
+    k = mat.orientations.size
+    ref = mat._wofs + k
+    copies = [s0.copy() for _ in range(repeat + 1)]
+    for c in copies:
+        c[:, ref:ref + 6] = c[:, 1:7] - 1e-4 * np.array([-1.0, 0.45, 0.45, 0, 0, 0])
+    mat.commit_renewal(copies[-1])  # compile / warm up
+    it = iter(copies)
+    cpu, _ = _median_cpu(lambda: mat.commit_renewal(next(it)), repeat)
+    return active_count(mat, s0) / cpu / 1e6
+
+
 def time_numpy(mat, state, de, n, repeat):
     """M active updates / s / core of the NumPy reference, one point at a time."""
     p, o = mat.params, mat.orientations
     args = (o.mandel_rotations(), o.weights, p.kn, p.kt, p.tan_phi_g, 2 * p.r_g)
-    s = state[0]
+    # the reference knows the published layout only: the meso-structures (with the
+    # renewal, the isotropic state still has the set's weights)
+    s = np.ascontiguousarray(state[0, :_k.NX + _k.NF * o.size])
     numpy_update(de, s, *args)
 
     def run():
@@ -147,6 +169,11 @@ def main(argv=None):
             rate = time_numpy(mat, s, de, max(1, args.numpy_points), max(1, args.repeat // 2))
             result["numpy_stress"] = rate
             say(f"  numpy stress  : {rate:7.2f} M active updates/s/core")
+        if label == "sliding" and mat.renews:
+            rate = time_renewal(mat, s, n, args.repeat)
+            result["renewal"] = rate
+            say(f"  renewal       : {rate:7.2f} M active meso-structures renewed/s/core (once "
+                f"per step, after the events)")
     # threads: the same batch, wall time, serial against NUMBA_NUM_THREADS threads
     s, de = make_states(mat)[1][1:]
     threaded = H3DMaterial(par, event_mode=True, n_substeps=1, threads=True)
@@ -166,7 +193,8 @@ def main(argv=None):
     out = {key: round(v, 3) if isinstance(v, float) else v for key, v in result.items()}
     print(json.dumps({key: out[key] for key in (
         "elastic_stress", "elastic_tangent", "sliding_stress", "sliding_tangent",
-        "numpy_stress", "doubles_per_meso", "bytes_per_point", "threads", "threads_speedup")}))
+        "numpy_stress", "doubles_per_meso", "bytes_per_point", "threads", "threads_speedup")}
+        | ({"renewal": out["renewal"]} if "renewal" in out else {})))
     sys.stdout.flush()
 
 

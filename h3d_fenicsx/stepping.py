@@ -78,6 +78,11 @@ class SteppedProblem(Protocol):
     def commit_events(self) -> int:
         """Commit the flagged events in place; return how many (all ranks)."""
 
+    def commit_renewal(self) -> int:
+        """Once per step, after its events: let the law regain what it regains (in
+        place); return the number of points changed on all ranks (0: nothing to
+        re-equilibrate; always 0 for the published law)."""
+
     def step_done(self, t: float, dt: float) -> None:
         """Called once a whole step (increment and event loop) is committed."""
 
@@ -111,6 +116,7 @@ class StepInfo:
         evaluations: Evaluations of the law in the step, all attempts included (where the
             problem counts them).
         events: Events committed by the event loop.
+        renewed: Points renewed after the events (laws with renewal; 0 otherwise).
         event_rounds: Commit/re-equilibrate rounds of the event loop.
         attempts: 1 + the number of cut-backs of the step.
         reequilibration_cuts: Halvings of the out-of-balance fraction in the event loop.
@@ -126,6 +132,7 @@ class StepInfo:
     total_iterations: int = 0
     evaluations: int = 0
     events: int = 0
+    renewed: int = 0
     event_rounds: int = 0
     attempts: int = 0
     reequilibration_cuts: int = 0
@@ -248,6 +255,7 @@ class StepController:
         info = info if info is not None else StepInfo()
         info.attempts += 1
         info.iterations = info.events = info.event_rounds = info.reequilibration_cuts = 0
+        info.renewed = 0
         info.why = ""
         snap = self.problem.snapshot()
         self.counters.phase = "increment"
@@ -273,7 +281,21 @@ class StepController:
         self.counters.add("newton iterations", att.iterations)
 
     def _event_loop(self, info: StepInfo) -> bool:
-        """Commit pending events and re-equilibrate at the same load, until none are left."""
+        """Commit pending events and re-equilibrate at the same load, until none are left;
+        then, once, the law's renewal (if it renews anything: re-equilibrate, and commit
+        the events that brings, as before)."""
+        if not self._commit_events(info):
+            return False
+        info.renewed = self.problem.commit_renewal()
+        if info.renewed == 0:
+            return True
+        self.counters.add("renewals")
+        if not self._reequilibrate(info):
+            info.why = f"re-equilibration after the renewal: {info.why}"
+            return False
+        return self._commit_events(info)
+
+    def _commit_events(self, info: StepInfo) -> bool:
         while (pending := self.problem.pending_events()) > 0:
             if info.event_rounds >= self.max_event_rounds:
                 info.why = (f"event loop did not settle in {self.max_event_rounds} rounds "

@@ -21,6 +21,10 @@ def _exercise(material, n=2) -> None:
     material.quantities(state1)
     material.pending_events(state1)
     material.commit_events(state1)
+    material.stress_of(state1)
+    if material.renews:
+        state1[:, 1:7] += deps  # a drive for the renewal
+        material.commit_renewal(state1)
 
 
 def main() -> None:
@@ -36,6 +40,8 @@ def main() -> None:
     literal = params.with_overrides(localisation="literal", orientations="product:2x2x2")
     _exercise(H3DMaterial(literal))  # the general kernel
     _exercise(H3DMaterial(literal, threads=True))
+    turnover = params.with_overrides(renewal="turnover", orientations="product:2x2x2")
+    _exercise(H3DMaterial(turnover))  # the renewal (issue 11)
     print(f"numba kernels compiled in {time.perf_counter() - t0:.1f} s")
 
 

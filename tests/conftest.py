@@ -38,6 +38,38 @@ def require(module: str):
         raise RuntimeError(f"H3D_REQUIRE_FEM=1 but {module} does not import: {exc}") from exc
 
 
+def assert_specimen_is_material_point(fe, mp, n_points, stepper):
+    """The homogeneous FE specimen against the material-point driver, row for row (the
+    same increments, no cut-back): they agree to about 1e-8 (the Newton tolerances of the
+    two solves), so 1e-6 of the peak in q and 1e-6 in strain and void ratio leave room for
+    round-off while any real difference shows; the same buckling events per point at
+    every step."""
+    import numpy as np
+
+    assert stepper.n_failures == 0 and mp.cuts.sum() == 0
+    np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
+    q_scale = np.abs(mp.q).max()
+    assert np.abs(fe["q"] - mp.q).max() <= 1e-6 * q_scale
+    assert np.abs(fe["eps_v"] - mp.eps_v).max() <= 1e-6
+    assert np.abs(fe["avg_void_ratio"] - mp.e).max() <= 1e-6
+    assert mp.events.sum() > 0
+    np.testing.assert_array_equal(fe["events"], n_points * mp.events)
+
+
+def assert_triaxial_histories_agree(par, ser, p0):
+    """1 rank against all ranks: the same steps, Newton iterations and events, and the
+    response to 1e-8 relative (absolute 1e-8 p0 for stresses near zero, q at the start)."""
+    import numpy as np
+
+    assert par["events"].sum() > 0
+    for key in ("d_eps_a", "newton_iterations", "events", "event_rounds", "attempts"):
+        np.testing.assert_array_equal(par[key], ser[key], err_msg=key)
+    for key, floor in (("q", p0), ("p", p0), ("eps_v", 1e-4), ("avg_void_ratio", 1.0),
+                       ("avg_buckled_fraction", 1.0)):
+        np.testing.assert_allclose(par[key], ser[key], rtol=1e-8, atol=1e-8 * floor,
+                                   err_msg=key)
+
+
 def run_demo(output, *args, ranks=None, timeout=300):
     """Run ``demos/triaxial.py`` in a subprocess (under ``mpirun -n ranks`` if given)."""
     command = [sys.executable, str(REPO / "demos" / "triaxial.py"), "--output", str(output), *args]

@@ -159,6 +159,23 @@ def test_unload_reload_loop_and_pause_do_not_change_the_objective(tmp_path):
     assert np.max(np.abs(naive)) > 0.3 * np.max(clean_t.q)
 
 
+def test_at_strains_compares_the_envelope_at_those_strains_equally_weighted():
+    t = labdata.read_test(SYN[0])
+    opts = cal.ObjectiveOptions(eps_range=(0.0, 0.10), at_strains=(0.05, 0.01, 0.02, 0.5))
+    tg = cal.prepare_target(t, opts)
+    env = labdata.monotonic_envelope(t.eps_a)
+    np.testing.assert_array_equal(tg.x, [0.01, 0.02, 0.05])  # sorted, inside the range only
+    np.testing.assert_array_equal(tg.weights, np.full(3, 1 / 3))
+    np.testing.assert_allclose(tg.values["q"], np.interp(tg.x, t.eps_a[env], t.q[env]))
+    np.testing.assert_allclose(tg.values["eps_v"], np.interp(tg.x, t.eps_a[env], t.eps_v[env]))
+    full = cal.prepare_target(t, cal.ObjectiveOptions(eps_range=(0.0, 0.10)))
+    assert tg.scales == full.scales and tg.x_max == full.x_max and tg.x_peak == full.x_peak
+    with pytest.raises(cal.CalibrationError, match="--at-strains"):
+        cal.ObjectiveOptions(at_strains=(0.0,))
+    with pytest.raises(cal.CalibrationError, match="none of --at-strains 50 %"):
+        cal.prepare_target(t, cal.ObjectiveOptions(eps_range=(0.0, 0.6), at_strains=(0.5,)))
+
+
 # -- the void ratio --------------------------------------------------------------------------
 
 

@@ -3,7 +3,12 @@
 
 import numpy as np
 import pytest
-from conftest import require, run_demo
+from conftest import (
+    assert_specimen_is_material_point,
+    assert_triaxial_histories_agree,
+    require,
+    run_demo,
+)
 
 dolfinx = require("dolfinx")
 
@@ -47,19 +52,9 @@ def test_homogeneous_specimen_equals_material_point(comm, small_mesh, shared_tmp
                                      initial_state=mp.initial_state, write_fields=False)
     n_points = comm.allreduce(spec.operator.n_owned_points)
     # Same increments on both sides (no cut-back anywhere), so row i = row i.
-    assert stepper.n_failures == 0 and mp.cuts.sum() == 0
-    np.testing.assert_allclose(fe["eps_a"], mp.eps_a, atol=1e-12)
+    assert_specimen_is_material_point(fe, mp, n_points, stepper)
     assert fe["eps_a"][-1] >= 0.10 - 1e-12
-    # The homogeneous specimen is the material point: they agree to about 1e-8 (the
-    # Newton tolerances of the two solves), so 1e-6 of the peak in q and 1e-6 in strain
-    # and void ratio leave room for round-off while any real difference shows.
     q_scale = np.abs(mp.q).max()
-    assert np.abs(fe["q"] - mp.q).max() <= 1e-6 * q_scale
-    assert np.abs(fe["eps_v"] - mp.eps_v).max() <= 1e-6
-    assert np.abs(fe["avg_void_ratio"] - mp.e).max() <= 1e-6
-    # Buckling events: the same steps, the same number per point, at every step.
-    assert mp.events.sum() > 0
-    np.testing.assert_array_equal(fe["events"], n_points * mp.events)
     # The FE response is the homogeneous one: the reaction agrees with the average.
     np.testing.assert_allclose(fe["q_avg"], fe["q"], atol=1e-6 * q_scale)
 
@@ -73,14 +68,7 @@ def test_one_rank_and_two_ranks_agree_with_events(comm, small_mesh, shared_tmp, 
     ser, _, _ = run_triaxial(MPI.COMM_SELF, _settings(small_mesh, shared_tmp / f"s{comm.rank}",
                                                       **kw),
                              _material(), initial_state=mp.initial_state, write_fields=False)
-    assert par["events"].sum() > 0
-    for key in ("d_eps_a", "newton_iterations", "events", "event_rounds", "attempts"):
-        np.testing.assert_array_equal(par[key], ser[key], err_msg=key)
-    # Relative 1e-8; absolute 1e-8 p0 for stresses near zero (q at the start).
-    for key, floor in (("q", P0), ("p", P0), ("eps_v", 1e-4), ("avg_void_ratio", 1.0),
-                       ("avg_buckled_fraction", 1.0)):
-        np.testing.assert_allclose(par[key], ser[key], rtol=1e-8, atol=1e-8 * floor,
-                                   err_msg=key)
+    assert_triaxial_histories_agree(par, ser, P0)
 
 
 def _terminal_order(norms, floor):

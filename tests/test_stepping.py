@@ -18,13 +18,14 @@ class Scripted:
     """
 
     def __init__(self, fails=lambda t, dt: False, events_at=(), rest_max=1.0,
-                 rest_always_fails=False):
+                 rest_always_fails=False, renew_at=(), renewal_flags=False):
         self.t = 0.0
         self.pending = 0
         self.committed_events = 0
         self.imbalance = 0.0
         self.fails, self.events_at, self.rest_max = fails, set(events_at), rest_max
         self.rest_always_fails = rest_always_fails
+        self.renew_at, self.renewal_flags = set(renew_at), renewal_flags
         self.calls = []
         self.done = []
 
@@ -60,6 +61,17 @@ class Scripted:
         self.committed_events += n
         self.imbalance = 1.0
         return n
+
+    def commit_renewal(self):
+        """A renewal at the loads of ``renew_at``: an out-of-balance of 1 and, with
+        ``renewal_flags``, one more event."""
+        self.calls.append(("renew", self.t))
+        if round(self.t, 12) not in self.renew_at:
+            return 0
+        self.imbalance = 1.0
+        if self.renewal_flags:
+            self.pending = 1
+        return 1
 
     def step_done(self, t, dt):
         self.done.append((t, dt))
@@ -156,3 +168,22 @@ def test_reequilibration_stops_early_when_new_events_are_pending():
     # Round 1: 1 F, 1/2 ok and a new event: stop. Round 2 (imbalance 1 again): 1 F,
     # 1/2 ok, then the other half (fraction 1 of what remains) ok.
     assert rests == [1.0, 0.5, 1.0, 0.5, 1.0]
+
+
+def test_renewal_comes_once_after_the_events_then_its_events():
+    prob = Scripted(events_at={0.5}, renew_at={0.5}, renewal_flags=True)
+    ctl = StepController(prob, dt=0.5, dt_min=0.5)
+    steps = ctl.run(0.0, 1.0)
+    kinds = [c[0] for c in prob.calls if c[0] != "increment"]
+    # step 1: event, rest, renewal, rest, the renewal's event, rest; step 2: renewal (none)
+    assert kinds == ["rest", "renew", "rest", "rest", "renew"]
+    assert [s.renewed for s in steps] == [1, 0]
+    assert steps[0].events == 2 and prob.committed_events == 2
+    assert prob.imbalance == 0.0
+
+
+def test_no_renewal_no_extra_solve():
+    prob = Scripted(events_at={0.5})
+    StepController(prob, dt=0.5, dt_min=0.5).run(0.0, 1.0)
+    kinds = [c[0] for c in prob.calls if c[0] != "increment"]
+    assert kinds == ["rest", "renew", "renew"]

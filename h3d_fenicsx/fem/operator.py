@@ -304,6 +304,22 @@ class MaterialOperator:
         self._set_stress_from(self.state0)
         return self.mesh.comm.allreduce(int(owned), op=MPI.SUM)
 
+    def commit_renewal(self) -> int:
+        """The law's renewal on every local point (once per step, after the events);
+        return the global count of owned points renewed (0 without renewal)."""
+        if not self.material.renews:
+            return 0
+        if self.state0 is self._protected:
+            target = self.state1  # copy on first write, as in commit_events
+            target[:] = self.state0
+            self.counters.add("state bytes copied", self.state0.nbytes)
+            self.state0, self.state1 = target, self._take_spare()
+        n = self.n_owned_points
+        owned = self.material.commit_renewal(self.state0[:n])
+        self.material.commit_renewal(self.state0[n:])
+        self._set_stress_from(self.state0)
+        return self.mesh.comm.allreduce(int(owned), op=MPI.SUM)
+
     # -- output ----------------------------------------------------------------
     def quantities(self) -> dict[str, np.ndarray]:
         """Per-point quantities of the committed state, ``name -> [n_points]``."""

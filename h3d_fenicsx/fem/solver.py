@@ -541,6 +541,9 @@ class SpecimenStep:
     def commit_events(self) -> int:
         return self.operator.commit_events()
 
+    def commit_renewal(self) -> int:
+        return self.operator.commit_renewal()
+
     def step_done(self, t: float, dt: float) -> None:
         self.operator.release_committed()
         if self._candidate is not None:

@@ -96,8 +96,15 @@ class H3DMaterial(Material):
         self.n_substeps = params.substeps if n_substeps is None else n_substeps
         self.event_tol = float(event_tol)
         self.threads = bool(threads)
-        self.state_size = _k.NX + _k.NF * oset.size
-        self.state_layout = _k.STATE_LAYOUT
+        k = oset.size
+        #: Renewal (issue 11): per-point weights and the strain of the last renewal are
+        #: kept after the meso-structures (``wofs`` their offset; 0 = the set's weights).
+        self.renews = params.renewal == "turnover"
+        self._wofs = _k.NX + _k.NF * k if self.renews else 0
+        self.state_size = _k.NX + _k.NF * k + ((k + _k.N_REF) if self.renews else 0)
+        self.state_layout = _k.STATE_LAYOUT + (
+            f"; renewal block: weights (K), strain at the last renewal ({_k.N_REF})"
+            if self.renews else "")
         self._rot = oset.mandel_rotations()
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))
@@ -150,7 +157,11 @@ class H3DMaterial(Material):
             rows = index == j
             state[rows, _k.E0] = e0
             state[rows, _k.V0] = meso_volume(self.params.r_g, alpha0)
-            state[rows, _k.NX:] = np.tile(meso, self.orientations.size)
+            state[rows, _k.NX:_k.NX + _k.NF * self.orientations.size] = np.tile(
+                meso, self.orientations.size)
+        if self.renews:
+            state[:, self._wofs:self._wofs + self.orientations.size] = self._w
+            state[:, self._wofs + self.orientations.size:] = 0.0
         return state
 
     def initial_void_ratio(self, state: np.ndarray) -> np.ndarray:
@@ -158,7 +169,8 @@ class H3DMaterial(Material):
         return np.array(state[:, _k.E0])
 
     def _meso(self, state: np.ndarray) -> np.ndarray:
-        return state[:, _k.NX:].reshape(state.shape[0], self.orientations.size, _k.NF)
+        k = self.orientations.size
+        return state[:, _k.NX:_k.NX + _k.NF * k].reshape(state.shape[0], k, _k.NF)
 
     # -- interface ------------------------------------------------------------------------
     def update(self, deps, state0, stress, tangent, state1) -> None:
@@ -178,11 +190,11 @@ class H3DMaterial(Material):
         if p.localisation == "normal" and not self._general_kernel:
             kernel = _k.update_kernel_normal_threads if self.threads else _k.update_kernel_normal
             kernel(deps, state0, stress, t, state1, *common, p.buckling == "hexagon",
-                   self.event_tol)
+                   self.event_tol, self._wofs)
         else:
             kernel = _k.update_kernel_threads if self.threads else _k.update_kernel
             kernel(deps, state0, stress, t, state1, *common, p.localisation == "literal",
-                   p.buckling == "hexagon", self.event_tol)
+                   p.buckling == "hexagon", self.event_tol, self._wofs)
         if self._axi is not None:
             # one-theta set: average the global stress over theta (rotations about x1)
             stress[:] = stress @ self._axi.T
@@ -205,7 +217,8 @@ class H3DMaterial(Material):
         if state.ndim != 2 or state.shape[1] != self.state_size:
             raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
         out = np.empty((state.shape[0], 6))
-        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out)
+        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out,
+                         self._wofs)
         return out if self._axi is None else out @ self._axi.T
 
     def meso_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
@@ -231,6 +244,9 @@ class H3DMaterial(Material):
         # sliding bits describe the last sub-step of alive hexagons only
         out["sliding_a"] = ((st & _k.SLIDE_A) != 0) & alive_a
         out["sliding_b"] = ((st & _k.SLIDE_B) != 0) & alive_b
+        if self.renews:
+            k = self.orientations.size
+            out["weight"] = np.where(alive_a, state[:, self._wofs:self._wofs + k], 0.0)
         for name, d, alive in (("n1", "d1", alive_a), ("n2", "d2", alive_a), ("n3", "d3", alive_b),
                                ("n4", "d4", alive_b)):
             out[name] = np.where(alive, kn * (tr - out[d]), 0.0)
@@ -259,7 +275,7 @@ class H3DMaterial(Material):
         state = np.ascontiguousarray(state, dtype=np.float64)
         eps_v = state[:, 0]
         stats = np.empty((state.shape[0], 5))
-        _k.fractions_kernel(state, self._w, self.orientations.swaps_ab, stats)
+        _k.fractions_kernel(state, self._w, self.orientations.swaps_ab, stats, self._wofs)
         return {
             "void_ratio": (1.0 + state[:, _k.E0]) * np.exp(-eps_v) - 1.0,
             "volumetric_strain": -eps_v,
@@ -274,7 +290,8 @@ class H3DMaterial(Material):
     def pending_events(self, state: np.ndarray) -> np.ndarray:
         """Number of flagged meso-structures (not yet committed) per point."""
         counts = np.zeros(state.shape[0], dtype=np.int64)
-        _k.pending_kernel(np.ascontiguousarray(state, dtype=np.float64), counts)
+        _k.pending_kernel(np.ascontiguousarray(state, dtype=np.float64), self.orientations.size,
+                          counts)
         return counts
 
     def commit_events(self, state: np.ndarray) -> int:
@@ -286,7 +303,25 @@ class H3DMaterial(Material):
         if not (isinstance(state, np.ndarray) and state.dtype == np.float64
                 and state.flags.c_contiguous and state.ndim == 2):
             raise ValueError("state must be a C-contiguous float64 array (committed in place)")
-        return int(_k.commit_kernel(state))
+        return int(_k.commit_kernel(state, self.orientations.size))
+
+    def commit_renewal(self, state: np.ndarray) -> int:
+        """Renew the meso-structures of ``state`` in place (``renewal = "turnover"``).
+
+        Called once per committed load step, after its buckling events, like a commit
+        (:func:`h3d_fenicsx.law.kernel.renewal_kernel`: the drive is the strain since the
+        last renewal, so the result does not depend on how often it is called within a
+        step). Deterministic and pointwise. Returns the number of points renewed (0 for
+        the published law, whose state is never touched).
+        """
+        if not self.renews:
+            return 0
+        if not (isinstance(state, np.ndarray) and state.dtype == np.float64
+                and state.flags.c_contiguous and state.ndim == 2):
+            raise ValueError("state must be a C-contiguous float64 array (renewed in place)")
+        p = self.params
+        return int(_k.renewal_kernel(state, self._rot, self._w, self.orientations.size,
+                                     p.renewal_strain, p.renewal_load, self._two_r))
 
     def describe(self) -> dict:
         d = {"material": "h3d", **self.params.to_dict(), "alpha0": self.params.alpha0}

@@ -29,6 +29,12 @@ State layout per point (float64, contiguous):
     (contact law eq. A2). ``sA``, ``sB`` are stored and equal ``l2 / (2 d1)``,
     ``l3 / (2 d3)`` (eq. 8 across n) because the sub-step computes them so.
 
+With the renewal ``turnover`` (issue 11, :func:`renewal_kernel`) a block follows the
+meso-structures at ``wofs = NX + NF K``: the per-point weight of each meso-structure (K
+doubles; they replace the set's weights in the average (16)) and the total strain at the
+last renewal (6, Mandel, tension positive). The published law has no such block
+(``wofs = 0`` selects the set's weights: the same arithmetic, bit for bit).
+
 Status bits: 1/2 hexagon A/B buckled, 4/8 A/B flagged (would buckle, event mode),
 16/32 A/B sliding (contact 1/3 plastic in the last sub-step of the step). With
 ``meso`` buckling both hexagons always get the same buckled and flagged bits.
@@ -331,7 +337,7 @@ def _store(state1, p, b, l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3, st):
 
 
 def _update_general(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
-                    nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol):
+                    nsub, with_tangent, event_mode, literal, hexagon_wise, event_tol, wofs):
     """Integrate one step for every point; see the module docstring.
 
     Args:
@@ -346,6 +352,8 @@ def _update_general(deps, state0, stress, tangent, state1, rot, weights, kn, kt,
         literal: literal eq. (6) instead of the normal projection.
         hexagon_wise: buckle hexagons separately instead of whole meso-structures.
         event_tol: a contact is open when 2 r_g - d < -event_tol 2 r_g.
+        wofs: 0 (the set's weights in the average (16), the published law) or the
+            offset of the per-point weights in the state (renewal, :func:`renewal_kernel`).
     """
     n = deps.shape[0]
     nk = weights.shape[0]
@@ -471,7 +479,7 @@ def _update_general(deps, state0, stress, tangent, state1, rot, weights, kn, kt,
             if alive_b:
                 b1, s3 = _hex_stress(l1, d3, sb, cb, t3, kn, two_r)
                 s1 += b1
-            wk = weights[k]
+            wk = weights[k] if wofs == 0 else state0[p, wofs + k]
             for j in range(6):
                 sig[j] += wk * (rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3)
             if with_tangent:
@@ -505,8 +513,10 @@ def _update_general(deps, state0, stress, tangent, state1, rot, weights, kn, kt,
 
 
 @numba.njit(**_JIT)
-def stress_kernel(state, rot, weights, kn, two_r, stress):
-    """Stress (Mandel, tension positive) carried by ``state``: eqs. (17), (16)."""
+def stress_kernel(state, rot, weights, kn, two_r, stress, wofs):
+    """Stress (Mandel, tension positive) carried by ``state``: eqs. (17), (16).
+
+    ``wofs``: as in :func:`update_kernel` (0: the set's weights)."""
     n = state.shape[0]
     nk = weights.shape[0]
     for p in range(n):
@@ -526,7 +536,7 @@ def stress_kernel(state, rot, weights, kn, two_r, stress):
                 b1, s3 = _hex_stress(l1, state[p, b + D3], state[p, b + SB], state[p, b + CB],
                                      state[p, b + T3], kn, two_r)
                 s1 += b1
-            wk = weights[k]
+            wk = weights[k] if wofs == 0 else state[p, wofs + k]
             for j in range(6):
                 sg[j] += wk * (rot[k, 0, j] * s1 + rot[k, 1, j] * s2 + rot[k, 2, j] * s3)
         inv_vm = math.exp(state[p, 0]) / state[p, V0]
@@ -535,13 +545,16 @@ def stress_kernel(state, rot, weights, kn, two_r, stress):
 
 
 @numba.njit(**_JIT)
-def fractions_kernel(state, weights, swaps_ab, out):
+def fractions_kernel(state, weights, swaps_ab, out, wofs):
     """Per-point status statistics of ``state`` into ``out[n, 5]``, without temporaries.
 
     Columns: buckled fraction (of hexagons), sliding fraction (meso-structures with a
     live sliding hexagon), flagged fraction (a pending event), weighted mean opening
     angle (deg) of the live hexagons A and of B (NaN if none; pooled between A and B
     when the set holds A/B-swapped copies). Definitions: :meth:`H3DMaterial.quantities`.
+    With per-point weights (``wofs > 0``, renewal) the buckled fraction is the weight of
+    the pool, ``1 - sum of the weights of the living meso-structures``, and the other
+    columns weigh with the per-point weights.
     """
     n = state.shape[0]
     nk = weights.shape[0]
@@ -552,10 +565,15 @@ def fractions_kernel(state, weights, swaps_ab, out):
         for k in range(nk):
             b = NX + NF * k
             st = int(state[p, b + ST])
-            wk = weights[k]
+            wk = weights[k] if wofs == 0 else state[p, wofs + k]
+            if wofs > 0 and (st & (BUCKLED_A | BUCKLED_B)) == (BUCKLED_A | BUCKLED_B):
+                continue  # its weight is in the pool (counted below)
             alive_a = (st & BUCKLED_A) == 0
             alive_b = (st & BUCKLED_B) == 0
-            buck += 0.5 * wk * ((0.0 if alive_a else 1.0) + (0.0 if alive_b else 1.0))
+            if wofs > 0:
+                buck += wk
+            else:
+                buck += 0.5 * wk * ((0.0 if alive_a else 1.0) + (0.0 if alive_b else 1.0))
             if (alive_a and (st & SLIDE_A) != 0) or (alive_b and (st & SLIDE_B) != 0):
                 slide += wk
             if (st & (FLAG_A | FLAG_B)) != 0:
@@ -566,6 +584,12 @@ def fractions_kernel(state, weights, swaps_ab, out):
             if alive_b:
                 sb += wk * deg * math.atan2(state[p, b + SB], state[p, b + CB])
                 nb += wk
+        if wofs > 0:
+            # the living weight was summed (meso buckling: no half ones); a pool below
+            # 1e-12 is the round-off of the weights' sum, not a loss
+            buck = 1.0 - buck
+            if buck < 1e-12:
+                buck = 0.0
         if swaps_ab:
             sa = sb = sa + sb
             na = nb = na + nb
@@ -577,13 +601,15 @@ def fractions_kernel(state, weights, swaps_ab, out):
 
 
 @numba.njit(**_JIT)
-def commit_kernel(state):
-    """Buckle every flagged hexagon of ``state`` in place, clear the flags.
+def commit_kernel(state, nk):
+    """Buckle every flagged hexagon of ``state`` (``nk`` meso-structures per point) in
+    place, clear the flags.
 
     A buckled hexagon no longer slides. Returns the number of meso-structures committed.
+    With renewal, a buckled meso-structure's weight goes to the pool by its status
+    alone (the pool is what the living ones do not carry, :func:`renewal_kernel`).
     """
     n = state.shape[0]
-    nk = (state.shape[1] - NX) // NF
     total = 0
     for p in range(n):
         for k in range(nk):
@@ -603,16 +629,158 @@ def commit_kernel(state):
 
 
 @numba.njit(**_JIT)
-def pending_kernel(state, counts):
+def pending_kernel(state, nk, counts):
     """``counts[p]`` = flagged (not yet committed) meso-structures at point p."""
     n = state.shape[0]
-    nk = (state.shape[1] - NX) // NF
     for p in range(n):
         c = 0
         for k in range(nk):
             if int(state[p, NX + NF * k + ST]) & (FLAG_A | FLAG_B):
                 c += 1
         counts[p] = c
+
+
+# -- renewal (issue 11): meso-structures regained as the point is sheared ----------------
+# Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
+_ALPHA_LO = math.radians(45.0)
+_ALPHA_HI = math.acos((math.sqrt(7.0 / 3.0) - 1.0) / 2.0)
+#: Per-point doubles of the renewal block after the meso-structures: the weights (K),
+#: then the total strain at the last renewal (6, Mandel, tension positive).
+N_REF = 6
+
+
+@numba.njit(**_JIT_INLINE)
+def _e_of_cos(c):
+    """Eq. (20): void ratio of a meso-structure whose opening angle has cosine c."""
+    return (-4.0 * c * c * c - 6.0 * c * c + 4.0 * c + 6.0) / math.pi - 1.0
+
+
+@numba.njit(**_JIT)
+def alpha_of_void_ratio(e):
+    """Eq. (20) inverted at the void ratio ``e`` (rad; bisection to round-off), clamped
+    to the domain [45, 74.71] deg where (20) is a bijection."""
+    lo = _ALPHA_LO
+    hi = _ALPHA_HI
+    if e <= _e_of_cos(math.cos(lo)):
+        return lo
+    if e >= _e_of_cos(math.cos(hi)):
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _e_of_cos(math.cos(mid)) < e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@numba.njit(**_JIT_INLINE)
+def _fresh(s, c, delta, two_r):
+    """A fresh hexagon, opening angle (sin s, cos c), overlap ``delta`` on contact 1,
+    T1 = 0: returns (l1, l2, d1). The balance row (9c) with T1 = 0 gives N2 = N1 cos(alpha),
+    so contact 2 has the overlap delta cos(alpha); eq. (8): l1 = d2 + 2 d1 cos(alpha),
+    l2 = 2 d1 sin(alpha). With delta = 0 it is the stress-free initial meso-structure."""
+    d1 = two_r - delta
+    d2 = two_r - delta * c
+    return d2 + 2.0 * d1 * c, 2.0 * d1 * s, d1
+
+
+@numba.njit(**_JIT)
+def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
+    """Renewal ``turnover`` (issue 11), applied in place once per committed load step.
+
+    The drive is the strain increment since the last renewal, ``de`` (compression
+    positive, from the total strain and the renewal block's reference), through its
+    deviator: ``deq = sqrt(2/3 dev(de) : dev(de))`` and, per meso-structure,
+    ``g_k = n_k . dev(de) . n_k`` (row 0 of its Mandel rotation). Both vanish for an
+    isotropic increment and are frame invariant. With the pool ``P = 1 - sum of the
+    weights w_k of the living meso-structures`` (what buckling lost):
+
+    * gains: ``P`` decreases by ``P min(1, deq / gamma)``, shared over the orientations
+      the increment compresses, ``dw_k = gain w0_k <g_k>_+ / sum_j w0_j <g_j>_+``
+      (w0: the set's weights, the isotropic measure); an orientation whose
+      meso-structure had buckled is reborn as a fresh one (:func:`_fresh`) at the
+      opening angle of the current void ratio (eq. 20 read at e) with the overlap
+      ``chi`` times the mean overlap of the living contacts, and weight dw_k;
+    * turnover: in every living meso-structure a fraction
+      ``f = dw_k / (w_k + dw_k) + deq / gamma`` (at most 1) of its population is
+      replaced by fresh ones at that angle with its own overlaps: l1, l2, l3 and
+      T1, T3 are mixed, ``(1 - f) x + f x_fresh`` (T_fresh = 0), sin/cos follow from
+      eq. (8), d1, d3 (the overlaps) are kept; the next step restores (9c).
+
+    Weights stay positive and ``sum w_k + P = 1``. Returns the number of points renewed
+    (a non-zero deviatoric drive); the caller re-equilibrates them.
+    """
+    n = state.shape[0]
+    wofs = NX + NF * nk
+    rofs = wofs + nk
+    total = 0
+    g = np.empty(nk)
+    dev = np.empty(6)
+    for p in range(n):
+        for j in range(6):
+            dev[j] = to_meso_sign(state[p, 1 + j] - state[p, rofs + j])  # sign: entry
+            state[p, rofs + j] = state[p, 1 + j]
+        tr3 = (dev[0] + dev[1] + dev[2]) / 3.0
+        for j in range(3):
+            dev[j] -= tr3
+        dd = 0.0
+        for j in range(6):
+            dd += dev[j] * dev[j]
+        deq = math.sqrt(2.0 / 3.0 * dd)
+        if not deq > 1e-12 * abs(tr3):
+            continue  # no deviator (below it: round-off of an isotropic increment)
+        total += 1
+        e = (1.0 + state[p, E0]) * math.exp(-state[p, 0]) - 1.0
+        alpha = alpha_of_void_ratio(e)
+        s_new = math.sin(alpha)
+        c_new = math.cos(alpha)
+        living = 0.0
+        acc = 0.0
+        gsum = 0.0
+        for k in range(nk):
+            b = NX + NF * k
+            gk = 0.0
+            for j in range(6):
+                gk += rot[k, 0, j] * dev[j]
+            g[k] = gk
+            if gk > 0.0:
+                gsum += w0[k] * gk
+            if (int(state[p, b + ST]) & BUCKLED_A) == 0:  # meso buckling: both or none
+                wk = state[p, wofs + k]
+                living += wk
+                acc += wk * ((two_r - state[p, b + D1]) + (two_r - state[p, b + D3]))
+        pool = max(1.0 - living, 0.0)
+        dbar = 0.5 * acc / living if living > 0.0 else 0.0
+        rate = min(1.0, deq / gamma)
+        gain = pool * rate if gsum > 0.0 else 0.0
+        for k in range(nk):
+            b = NX + NF * k
+            dw = gain * w0[k] * g[k] / gsum if (gain > 0.0 and g[k] > 0.0) else 0.0
+            st = int(state[p, b + ST])
+            if (st & BUCKLED_A) != 0:
+                if dw > 0.0:  # rebirth of an empty orientation
+                    l1, l2, d1 = _fresh(s_new, c_new, chi * dbar, two_r)
+                    _store(state, p, b, l1, l2, l2, d1, s_new, c_new, 0.0, d1, s_new, c_new,
+                           0.0, 0)
+                    state[p, wofs + k] = dw
+                continue
+            wk = state[p, wofs + k]
+            f = min(1.0, dw / (wk + dw) + deq / gamma)
+            d1 = state[p, b + D1]
+            d3 = state[p, b + D3]
+            la1, la2, _ = _fresh(s_new, c_new, two_r - d1, two_r)
+            lb1, lb3, _ = _fresh(s_new, c_new, two_r - d3, two_r)
+            l1 = (1.0 - f) * state[p, b + L1] + f * 0.5 * (la1 + lb1)
+            l2 = (1.0 - f) * state[p, b + L2] + f * la2
+            l3 = (1.0 - f) * state[p, b + L3] + f * lb3
+            sa = min(0.5 * l2 / d1, 0.999999)
+            sb = min(0.5 * l3 / d3, 0.999999)
+            _store(state, p, b, l1, l2, l3, d1, sa, math.sqrt(1.0 - sa * sa),
+                   (1.0 - f) * state[p, b + T1], d3, sb, math.sqrt(1.0 - sb * sb),
+                   (1.0 - f) * state[p, b + T3], st)
+            state[p, wofs + k] = wk + dw
+    return total
 
 
 # -- fast path: normal projection ---------------------------------------------------------
@@ -638,7 +806,7 @@ def _stress_dir(l1, d1, s, c, t1, kn, two_r, dl1_, dd1, dsk, dck, dt1):
 
 
 def _update_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, mu, two_r,
-                   nsub, with_tangent, event_mode, hexagon_wise, event_tol):
+                   nsub, with_tangent, event_mode, hexagon_wise, event_tol, wofs):
     """:func:`update_kernel` for the normal projection (same arguments but ``literal``)."""
     n = deps.shape[0]
     nk = weights.shape[0]
@@ -655,6 +823,8 @@ def _update_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, 
                 tan[j, q] = 0.0
         for f in range(NX):
             state1[p, f] = state0[p, f]
+        for f in range(NX + NF * nk, state0.shape[1]):
+            state1[p, f] = state0[p, f]  # the renewal block, if any
         for k in range(nk):
             b = NX + NF * k
             st = int(state0[p, b + ST])
@@ -753,7 +923,7 @@ def _update_normal(deps, state0, stress, tangent, state1, rot, weights, kn, kt, 
             if alive_b:
                 b1, s3 = _hex_stress(l1, d3, sb, cb, t3, kn, two_r)
                 s1 += b1
-            wk = weights[k]
+            wk = weights[k] if wofs == 0 else state0[p, wofs + k]
             s1 *= wk
             s2 *= wk
             s3 *= wk

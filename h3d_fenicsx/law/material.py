@@ -126,6 +126,14 @@ class Material:
         """Commit the flagged events of ``state`` in place; return how many."""
         return 0
 
+    #: Whether :meth:`commit_renewal` can change the state (a law with renewal).
+    renews: bool = False
+
+    def commit_renewal(self, state: np.ndarray) -> int:
+        """Once per committed load step, after its events: regain what the law regains
+        (in place); return the number of points changed (then re-equilibrated)."""
+        return 0
+
     def describe(self) -> dict:
         """Parameters of the law as a plain dict (written with the results)."""
         return {"material": type(self).__name__}

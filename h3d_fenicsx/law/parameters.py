@@ -25,6 +25,12 @@ from pathlib import Path
 #: Allowed values of the string options.
 LOCALISATIONS = ("normal", "literal")
 BUCKLINGS = ("meso", "hexagon")
+#: Renewal mechanisms (issue 11): ``none`` is the published law.
+RENEWALS = ("none", "turnover")
+#: Parameters of the renewal, with their defaults; ``to_dict`` leaves them out while
+#: ``renewal = "none"``, so that the published law's parameter dict (and every key
+#: derived from it: restart keys, calibration reports) is unchanged.
+RENEWAL_FIELDS = {"renewal": "none", "renewal_strain": 0.04, "renewal_load": 1.0}
 
 #: Opening-angle domain on which eq. (20) is a bijection (H3D-NOTES §3). The lower
 #: limit is the no-overlap limit of grain 2 against grains 7 and 10; the upper one
@@ -149,6 +155,19 @@ class H3DParameters:
             is implicit (the balance row (9c) holds exactly), so 1 is converged up to
             1e-3 axial increments (``demos/report/README.md``, section 3); more only
             refine the path of the tangential forces within a step.
+        renewal: ``"none"`` (default: the published law, meso-structures are only
+            lost) or ``"turnover"``: the material point regains load-carrying
+            meso-structures as it is sheared (issue 11, ``demos/report/critical_state.md``):
+            the weight of the buckled ones is regained along the orientations the
+            deviatoric strain increment compresses, and every living population is
+            renewed at the rate ``d eps_q / renewal_strain``, by fresh meso-structures at
+            the opening angle of the current void ratio (eq. 20 read at e).
+        renewal_strain: gamma_t, the deviatoric strain over which a meso-structure is
+            renewed (its mean life in shear; the rate of regain of the lost weight), in
+            (0, 1]; used by ``turnover`` only.
+        renewal_load: chi, the contact load of a reborn meso-structure (in an
+            orientation whose population had buckled) as a fraction of the mean overlap
+            of the living contacts, in [0, 1]; used by ``turnover`` only.
         alpha0: Initial opening angle (deg), derived.
     """
 
@@ -162,6 +181,9 @@ class H3DParameters:
     localisation: str = "normal"
     buckling: str = "meso"
     substeps: int = 1
+    renewal: str = "none"
+    renewal_strain: float = 0.04
+    renewal_load: float = 1.0
     alpha0: float = dataclasses.field(init=False)
 
     def __post_init__(self):
@@ -221,8 +243,26 @@ class H3DParameters:
             raise ValueError(
                 f"substeps = {self.substeps!r} is not allowed: it must be an integer >= 1"
             )
+        if self.renewal not in RENEWALS:
+            raise ValueError(
+                f"renewal = {self.renewal!r} is not allowed: it must be one of "
+                f"{', '.join(RENEWALS)}"
+            )
+        gamma = _check_finite("renewal_strain", self.renewal_strain, "")
+        if not (0.0 < gamma <= 1.0):
+            raise ValueError(f"renewal_strain = {self.renewal_strain!r} is not allowed: it must "
+                             "be in (0, 1] (a deviatoric strain)")
+        chi = _check_finite("renewal_load", self.renewal_load, "")
+        if not (0.0 <= chi <= 1.0):
+            raise ValueError(f"renewal_load = {self.renewal_load!r} is not allowed: it must be "
+                             "in [0, 1] (a fraction of the mean contact overlap)")
+        if self.renewal != "none" and self.buckling != "meso":
+            raise ValueError(f"renewal = {self.renewal!r} needs buckling = 'meso' (what is "
+                             "regained is a whole meso-structure), not "
+                             f"{self.buckling!r}")
         for name, value in (("kn", kn), ("kt", kt), ("kt_over_kn", ratio), ("phi_g", phi),
-                            ("r_g", r_g), ("e0", e0), ("alpha0", alpha0)):
+                            ("r_g", r_g), ("e0", e0), ("alpha0", alpha0),
+                            ("renewal_strain", gamma), ("renewal_load", chi)):
             object.__setattr__(self, name, value)
 
     # -- derived quantities ------------------------------------------------------------
@@ -296,8 +336,12 @@ class H3DParameters:
         return type(self)(**data)
 
     def to_dict(self) -> dict:
-        """The inputs as a plain dict (``alpha0`` excluded: it is derived)."""
-        return {k: getattr(self, k) for k in _input_fields()}
+        """The inputs as a plain dict (``alpha0`` excluded: it is derived; the renewal
+        parameters only with a renewal, see :data:`RENEWAL_FIELDS`)."""
+        keys = _input_fields()
+        if self.renewal == "none":
+            keys = tuple(k for k in keys if k not in RENEWAL_FIELDS)
+        return {k: getattr(self, k) for k in keys}
 
 
 def _input_fields() -> tuple[str, ...]:
@@ -327,6 +371,11 @@ _CLI = (
     ("--localisation", "localisation", str, "kinematic localisation: normal | literal"),
     ("--buckling", "buckling", str, "buckling rule: meso | hexagon"),
     ("--substeps", "substeps", int, "implicit kernel sub-steps per load step"),
+    ("--renewal", "renewal", str, "renewal of meso-structures: none | turnover (issue 11)"),
+    ("--renewal-strain", "renewal_strain", float,
+     "turnover: deviatoric strain over which meso-structures are renewed (gamma_t)"),
+    ("--renewal-load", "renewal_load", float,
+     "turnover: load of a reborn meso-structure, fraction of the mean overlap (chi)"),
 )
 
 

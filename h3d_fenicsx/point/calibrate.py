@@ -34,7 +34,10 @@ The model and the laboratory are put on the same footing as follows.
   (:func:`h3d_fenicsx.point.labdata.monotonic_envelope`). Each reading inside
   ``--eps-range`` is weighted by the share of the strain range it stands for (trapezoid
   rule), so uneven spacing does not weight densely read parts more, and every test's
-  weights sum to one.
+  weights sum to one. With ``--at-strains 1,2,5,10,15,20`` the triaxial tests enter
+  instead by their envelope interpolated at those axial strains (percent; those inside
+  the range and the readings), with equal weights: the points at which the report gives
+  the errors.
 * **Normalisation.** Per test, q (and p, undrained) residuals are divided by the
   test's peak q inside the range, eps_v residuals by ``max(max |eps_v|, ev_floor)``
   (``ev_floor`` = 2 % by default), so that loose and dense tests and all pressures count
@@ -109,9 +112,12 @@ CHECK_ORIENTATIONS = "default"
 REPORT_STRAINS = (0.01, 0.02, 0.05, 0.10, 0.15, 0.20)
 
 #: Parameters that can be fitted (TOML names, plus kn_over_r_g with r_g fixed).
-FITTABLE = ("kn_over_r_g", "kn", "r_g", "kt_over_kn", "kt", "phi_g")
-#: Fitted on a log10 scale (stiffnesses and lengths: positive, wide ranges).
-LOG_SCALE = ("kn_over_r_g", "kn", "r_g", "kt")
+FITTABLE = ("kn_over_r_g", "kn", "r_g", "kt_over_kn", "kt", "phi_g", "renewal_strain",
+            "renewal_load")
+#: Fitted on a log10 scale (stiffnesses, lengths, the renewal strain: positive, wide ranges).
+LOG_SCALE = ("kn_over_r_g", "kn", "r_g", "kt", "renewal_strain")
+#: Parameters that act only with a renewal (``renewal = "turnover"`` in the start set).
+RENEWAL_ONLY = ("renewal_strain", "renewal_load")
 #: Default bounds (inside the validated ranges of H3DParameters; kn, kt/kn are open-ended
 #: there). kn/r_g: 1e7-1e10 Pa puts p0/(kn/r_g), which sets where the peak and the end of
 #: the contraction are (demos/report/README.md §1), between 1e-5 and 4e-2 for 100-400 kPa.
@@ -119,6 +125,8 @@ DEFAULT_BOUNDS = {
     "kn_over_r_g": (1e7, 1e10),
     "kt_over_kn": (0.05, 1.5),
     "phi_g": (10.0, 50.0),
+    "renewal_strain": (0.005, 0.2),
+    "renewal_load": (0.0, 1.0),
 }
 #: Pairs that cannot be fitted together (the response depends on kn/r_g and kt/kn only).
 _CONFLICTS = (("kn", "kn_over_r_g"), ("r_g", "kn_over_r_g"), ("kn", "r_g"), ("kt", "kt_over_kn"))
@@ -129,6 +137,7 @@ _NOT_FITTABLE = {
     "orientations": "it is an option, not a material parameter",
     "localisation": "it is an option, not a material parameter",
     "buckling": "it is an option, not a material parameter",
+    "renewal": "it is an option (set it in the --params file), not a material parameter",
 }
 
 
@@ -265,6 +274,10 @@ def make_fit_parameters(names: Sequence[str], bounds: Mapping[str, tuple[float, 
             validated range of :class:`H3DParameters`, a log-scaled bound <= 0, or a
             starting value outside the bounds.
     """
+    inert = [n for n in names if n in RENEWAL_ONLY and base.renewal == "none"]
+    if inert:
+        raise CalibrationError(f"--fit {inert[0]}: it acts only with a renewal; set renewal = "
+                               "\"turnover\" in the --params file")
     extra = sorted(set(bounds) - set(names))
     if extra:
         raise CalibrationError(f"--bounds {extra[0]}=...: {extra[0]} is not fitted (--fit "
@@ -310,6 +323,8 @@ class ObjectiveOptions:
         peak_drop: A test softens if q at the end of the range is below
             ``(1 - peak_drop)`` times its peak.
         strain_measure: ``"engineering"`` (default) or ``"log"``: the laboratory strains.
+        at_strains: None (every reading, trapezoid weights) or axial strains (fractions)
+            at which triaxial tests are compared, equally weighted (``--at-strains``).
     """
 
     eps_range: tuple[float, float] = (0.0, 0.20)
@@ -320,8 +335,15 @@ class ObjectiveOptions:
     post_peak_ev_weight: float = 0.25
     peak_drop: float = 0.05
     strain_measure: str = "engineering"
+    at_strains: tuple[float, ...] | None = None
 
     def __post_init__(self):
+        if self.at_strains is not None:
+            xs = tuple(float(x) for x in self.at_strains)
+            if not xs or any(not (math.isfinite(x) and 0.0 < x <= 0.6) for x in xs):
+                raise CalibrationError(f"--at-strains {self.at_strains!r} is not allowed: give "
+                                       "axial strains in (0, 60] %")
+            object.__setattr__(self, "at_strains", tuple(sorted(set(xs))))
         lo, hi = self.eps_range
         if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi <= 0.6):
             raise CalibrationError(f"--eps-range {lo:g}:{hi:g} is not allowed: need "
@@ -408,37 +430,54 @@ def prepare_target(test: LabTest, opts: ObjectiveOptions) -> Target:
     x = xall[env]
     weights = _trapezoid_weights(x, float(x[0]) if not triaxial else lo,
                                  float(x[-1]) if not triaxial else min(hi, float(x[-1])))
+    x_max = float(x[-1])
+    if triaxial and opts.at_strains is not None:
+        # the envelope at the chosen strains (inside the range and the readings)
+        xs = np.array([s for s in opts.at_strains if lo <= s <= x_max * (1 + 1e-12)])
+        if len(xs) == 0:
+            raise CalibrationError(f"test {test.name} ({test.path}): none of --at-strains "
+                                   f"{', '.join(f'{100 * s:g}' for s in opts.at_strains)} % "
+                                   f"lies inside its readings (0-{100 * x_max:.3g} %)")
+        env_x = x
+        x, weights = xs, np.full(len(xs), 1.0 / len(xs))
+
+        def at(values):
+            return np.interp(xs, env_x, values)
+    else:
+        def at(values):
+            return values
     n = len(x)
     values: dict[str, np.ndarray] = {}
     scales: dict[str, float] = {}
     factors: dict[str, np.ndarray] = {}
     softening, x_peak = False, math.nan
     if triaxial:
-        q = test.q[env]
-        k = int(np.argmax(q))
-        q_peak = float(q[k])
+        q_env = test.q[env]
+        k = int(np.argmax(q_env))
+        q_peak = float(q_env[k])
         if not q_peak > 0.0:
             raise CalibrationError(f"test {test.name}: q never positive inside the strain range")
-        x_peak = float(x[k])
-        softening = bool(q[-1] < (1.0 - opts.peak_drop) * q_peak)
+        x_peak = float(xall[env][k])
+        q = at(q_env)
+        softening = bool(q_env[-1] < (1.0 - opts.peak_drop) * q_peak)
         values["q"], scales["q"], factors["q"] = q, q_peak, np.full(n, opts.w_q)
         if kind == "drained":
             ev = test.eps_v[env]
-            values["eps_v"] = ev
+            values["eps_v"] = at(ev)
             scales["eps_v"] = max(float(np.max(np.abs(ev))), opts.ev_floor)
             f = np.full(n, opts.w_ev)
             if softening:
                 f[x > x_peak] *= opts.post_peak_ev_weight
             factors["eps_v"] = f
         else:
-            values["p"], scales["p"], factors["p"] = test.p[env], q_peak, np.full(n, opts.w_p)
+            values["p"], scales["p"], factors["p"] = at(test.p[env]), q_peak, np.full(n, opts.w_p)
     else:
         ev = test.eps_v[env]
         values["eps_v"] = ev
         scales["eps_v"] = max(float(np.max(np.abs(ev))), opts.ev_floor)
         factors["eps_v"] = np.full(n, opts.w_ev)
     return Target(test=test, x=x, weights=weights, values=values, scales=scales,
-                  factors=factors, softening=softening, x_peak=x_peak, x_max=float(x[-1]),
+                  factors=factors, softening=softening, x_peak=x_peak, x_max=x_max,
                   eps_hi=hi)
 
 
@@ -1336,8 +1375,13 @@ def write_fitted_toml(result: CalibrationResult, path) -> Path:
         "e0": "initial void ratio (eq. 20 -> alpha0)",
         "r_g": "grain radius (m)",
     }
+    comments.update(renewal="renewal of meso-structures (issue 11)",
+                    renewal_strain="gamma_t: deviatoric strain of a meso-structure's life",
+                    renewal_load="chi: load of a reborn meso-structure / mean overlap")
     for key in ("kn", "kt_over_kn", "phi_g", "e0", "r_g", "orientations", "substeps",
-                "localisation", "buckling"):
+                "localisation", "buckling", "renewal", "renewal_strain", "renewal_load"):
+        if key not in d:
+            continue  # the renewal keys, without a renewal
         v = d[key]
         c = comments.get(key)
         lines.append(f"{key} = {_toml_value(v)}" + (f"   # {c}" if c else ""))
@@ -1685,6 +1729,17 @@ def _range(spec: str) -> tuple[float, float]:
     return lo, hi
 
 
+def _strains(spec: str | None) -> tuple[float, ...] | None:
+    """``"1,2,5"`` (percent) -> (0.01, 0.02, 0.05)."""
+    if spec is None:
+        return None
+    try:
+        return tuple(float(x) / 100.0 for x in spec.split(",") if x.strip())
+    except ValueError:
+        raise CalibrationError(f"--at-strains {spec!r} is not understood: give percentages "
+                               "separated by commas, e.g. 1,2,5,10,15,20") from None
+
+
 def _weights(spec: str | None) -> dict[str, float]:
     out = {}
     for part in (spec or "").split(","):
@@ -1752,6 +1807,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--post-peak-ev-weight", type=float, default=0.25,
                    help="factor on the eps_v weights after the peak of softening (dense) tests, "
                         "whose measured eps_v is affected by localisation (default 0.25)")
+    p.add_argument("--at-strains", default=None, metavar="PCT,...",
+                   help="compare triaxial tests only at these axial strains (percent, e.g. "
+                        "1,2,5,10,15,20: the report's), equally weighted, instead of at every "
+                        "reading")
     p.add_argument("--global", dest="global_stage", action="store_true",
                    help="differential evolution (fixed seed) before the local fit")
     p.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
@@ -1849,7 +1908,8 @@ def setup_from_args(args: argparse.Namespace, log=print) -> Calibration:
     options = ObjectiveOptions(eps_range=_range(args.eps_range), w_q=w.get("q", 1.0),
                                w_ev=w.get("ev", 1.0), w_p=w.get("p", 1.0),
                                ev_floor=args.ev_floor, post_peak_ev_weight=args.post_peak_ev_weight,
-                               strain_measure=args.strain_measure)
+                               strain_measure=args.strain_measure,
+                               at_strains=_strains(args.at_strains))
     settings = FitSettings(orientations=args.orientations, d_eps=args.d_eps,
                            d_eps_start=args.d_eps_start, eps_start=args.eps_start,
                            diff_step=args.diff_step, jacobian=args.jacobian, ftol=args.ftol,

@@ -561,6 +561,12 @@ class PointDriver:
         self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
         return n
 
+    def commit_renewal(self) -> int:
+        n = int(self.material.commit_renewal(self.state))
+        if n:
+            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+        return n
+
     def step_done(self, t: float, dt: float) -> None:
         if self._candidate is not None:
             key, u = self._candidate
