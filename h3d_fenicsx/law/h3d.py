@@ -263,7 +263,8 @@ class H3DMaterial(Material):
         ``deviatoric_strain`` eps_d = sqrt(2/3 e : e), e the deviator of the total strain
         (the accumulated shear of a band);
         ``buckled_fraction`` weighted fraction of buckled hexagons (= of meso-structures
-        with ``meso`` buckling); ``sliding_fraction`` weighted fraction of meso-structures
+        with ``meso`` buckling; with a renewal, the pool: the weight the living
+        meso-structures do not carry); ``sliding_fraction`` weighted fraction of meso-structures
         with a sliding hexagon in the last sub-step of the last call (in a load step with
         buckling events that is the re-equilibration at fixed load, which unloads most
         survivors elastically: such steps show few sliding contacts); ``flagged_fraction``
@@ -310,8 +311,9 @@ class H3DMaterial(Material):
 
         Called once per committed load step, after its buckling events, like a commit
         (:func:`h3d_fenicsx.law.kernel.renewal_kernel`: the drive is the strain since the
-        last renewal, so the result does not depend on how often it is called within a
-        step). Deterministic and pointwise. Returns the number of points renewed (0 for
+        last renewal, kept in the state, so a second call without new strain does nothing
+        and a step cut back and retried renews once, with its own increment).
+        Deterministic and pointwise. Returns the number of points renewed (0 for
         the published law, whose state is never touched).
         """
         if not self.renews:
