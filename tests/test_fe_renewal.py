@@ -70,3 +70,36 @@ def test_renewal_one_rank_and_two_ranks_agree(comm, small_mesh, shared_tmp, mate
                              H3DMaterial(PARAMS), initial_state=mp.initial_state,
                              write_fields=False)
     assert_triaxial_histories_agree(par, ser, P0)
+
+
+def test_renewal_run_interrupted_and_restarted_equals_the_uninterrupted_one(comm, small_mesh,
+                                                                           shared_tmp,
+                                                                           material_point):
+    """The renewal block (weights, strain of the last renewal) goes through the
+    checkpoint: the continued run is the uninterrupted one, every column as written; the
+    published law refuses that checkpoint (another state layout)."""
+    import csv
+
+    from h3d_fenicsx.fem.triaxial import RunInterrupted
+
+    kw = dict(final_axial_strain=0.012, write_every=0)
+    pre = material_point.initial_state
+    full = shared_tmp / "r_full"
+    run_triaxial(comm, _settings(small_mesh, full, **kw), H3DMaterial(PARAMS),
+                 initial_state=pre, write_fields=False)
+    out = shared_tmp / "r_cut"
+    with pytest.raises(RunInterrupted):
+        run_triaxial(comm, _settings(small_mesh, out, **kw), H3DMaterial(PARAMS),
+                     initial_state=pre, interrupt_at_step=5, write_fields=False)
+    run_triaxial(comm, _settings(small_mesh, out, **kw), H3DMaterial(PARAMS), restart=out,
+                 write_fields=False)
+    comm.barrier()
+    rows = [list(csv.DictReader((d / "history.csv").open())) for d in (full, out)]
+    assert len(rows[0]) == len(rows[1]) == 13
+    for a, b in zip(*rows, strict=True):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == {
+            k: v for k, v in b.items() if k != "wall_s"}
+    with pytest.raises(Exception, match=r"another material \(renewal\): \"turnover\""):
+        run_triaxial(comm, _settings(small_mesh, out, **kw),
+                     H3DMaterial(PARAMS.with_overrides(renewal="none")), restart=out,
+                     write_fields=False)
