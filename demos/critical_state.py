@@ -9,7 +9,9 @@ What it does, from top to bottom:
 
 1. loads the parameter file (default: the shipped Karlsruhe fine sand set with the
    ``turnover`` renewal, ``h3d_fenicsx/data/karlsruhe-fine-sand.toml``) and the published
-   law's own fit to the same sand (``demos/report/calibration/fitted.toml``);
+   law's own fit to the same sand (``demos/report/calibration/fitted.toml``); the
+   laboratory files are read from ``../shared/data/karlsruhe-fine-sand`` (``--data``;
+   ``--no-lab`` skips that part where the data are not at hand, e.g. in the image);
 2. runs the issue's criteria tests at the material point: drained triaxial compression to
    40 % axial strain from p0 = 50, 100, 200, 400 kPa and e0 = 0.70, 0.85, 1.00 (void
    ratio at the start of shearing, after the isotropic compression), and undrained tests
@@ -49,7 +51,8 @@ from h3d_fenicsx.point import calibrate as cal  # noqa: E402
 from h3d_fenicsx.point import labdata  # noqa: E402
 from h3d_fenicsx.point.drivers import check_writable_folder  # noqa: E402
 
-PARAMS = REPO / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand.toml"
+#: The shipped file (a bare name: found in the installed package, also in the image).
+PARAMS = "karlsruhe-fine-sand.toml"
 PUBLISHED = REPO / "demos" / "report" / "calibration" / "fitted.toml"
 DATA = REPO.parent / "shared" / "data" / "karlsruhe-fine-sand"
 OUT = REPO / "demos" / "report" / "critical_state"
@@ -297,7 +300,9 @@ def plot_lab(tests, results, path):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--params", default=str(PARAMS), help="parameter file with the renewal")
+    ap.add_argument("--params", default=PARAMS,
+                    help="parameter file with the renewal (default: the shipped "
+                         "h3d_fenicsx/data/karlsruhe-fine-sand.toml)")
     ap.add_argument("--published", default=str(PUBLISHED),
                     help="the published law's fit (for the laboratory comparison)")
     ap.add_argument("--orientations", default=None,

@@ -257,7 +257,8 @@ def test_calibration_fits_renewal_parameters_only_with_a_renewal():
 @pytest.mark.parametrize("args, message", [
     (["--params", "{tmp}/missing.toml"], "missing.toml"),
     (["--params", "{default}"], "renewal = 'none'"),
-    (["--out", "/proc/forbidden/run"], "/proc/forbidden/run"),
+    (["--data", "{tmp}/nodata"], "nodata"),
+    (["--no-lab", "--out", "/proc/forbidden/run"], "/proc/forbidden/run"),
 ])
 def test_critical_state_demo_rejects_bad_input(args, message, tmp_path):
     import os
@@ -267,9 +268,25 @@ def test_critical_state_demo_rejects_bad_input(args, message, tmp_path):
 
     repo = Path(__file__).resolve().parents[1]
     args = [a.format(tmp=tmp_path, default=default_parameters_path()) for a in args]
-    env = dict(os.environ, PYTHONPATH=str(repo))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(repo), env.get("PYTHONPATH")) if p)
     out = subprocess.run([sys.executable, str(repo / "demos" / "critical_state.py"), *args],
                          capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 2, out.stderr
     last = (out.stdout + out.stderr).strip().splitlines()[-1]
     assert message in last and "Traceback" not in out.stderr
+
+
+def test_the_shipped_file_loads_by_name_where_the_package_is_installed(tmp_path):
+    from h3d_fenicsx.law.parameters import default_parameters_path, shipped_parameters_path
+
+    real = default_parameters_path().parent / "karlsruhe-fine-sand.toml"  # installed data
+    ref = H3DParameters.from_toml(real)
+    assert ref.renewal == "turnover" and ref.orientations == "turned:16x16x16+sym"
+    for name in ("karlsruhe-fine-sand", "karlsruhe-fine-sand.toml",
+                 str(tmp_path / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand.toml")):
+        assert H3DParameters.from_toml(name) == ref
+    # another folder, or a name that is not shipped: the missing file is an error
+    assert shipped_parameters_path(tmp_path / "karlsruhe-fine-sand.toml") is None
+    with pytest.raises(FileNotFoundError, match="nope.toml"):
+        H3DParameters.from_toml("nope.toml")

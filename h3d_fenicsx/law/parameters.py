@@ -299,8 +299,12 @@ class H3DParameters:
 
     @classmethod
     def from_toml(cls, path) -> H3DParameters:
-        """Load from a flat TOML file (keys as the constructor's arguments)."""
-        path = Path(path)
+        """Load from a flat TOML file (keys as the constructor's arguments).
+
+        A path that does not exist but names a shipped file (:func:`shipped_parameters_path`)
+        loads that file.
+        """
+        path = shipped_parameters_path(path) or Path(path)
         if path.is_dir():
             raise ValueError(f"parameter file {str(path)!r} is a folder, not a TOML file")
         if not path.is_file():
@@ -351,6 +355,25 @@ def _input_fields() -> tuple[str, ...]:
 def default_parameters_path() -> Path:
     """Path of the shipped default set, ``h3d_fenicsx/data/default.toml``."""
     return Path(str(resources.files("h3d_fenicsx").joinpath("data/default.toml")))
+
+
+def shipped_parameters_path(path) -> Path | None:
+    """The shipped parameter file that ``path`` names, when ``path`` itself does not exist.
+
+    A bare name (``karlsruhe-fine-sand`` or ``karlsruhe-fine-sand.toml``) or a path ending
+    in ``h3d_fenicsx/data/<name>.toml`` (the README's commands, run where the package is
+    installed rather than in a source tree, e.g. in the image) gives the file of that name
+    in the installed ``h3d_fenicsx/data/``; anything else, or a name that is not shipped,
+    gives None.
+    """
+    p = Path(path)
+    if p.exists() or not p.name:
+        return None
+    if len(p.parts) > 1 and tuple(p.parts[-3:-1]) != ("h3d_fenicsx", "data"):
+        return None
+    name = p.name if p.suffix == ".toml" else f"{p.name}.toml"
+    shipped = Path(str(resources.files("h3d_fenicsx").joinpath("data", name)))
+    return shipped if shipped.is_file() else None
 
 
 def default_parameters() -> H3DParameters:
