@@ -24,7 +24,8 @@ What it does, from top to bottom:
    run), ``criteria.json`` (each criterion: measured value, limit, met or not),
    ``criteria.png`` (q/p and e against the axial strain, per pressure),
    ``critical_state_line.png`` (the end states in the e-ln p plane with the fitted line),
-   ``lab_tests.csv`` and ``lab_tests.png`` (laboratory, published law, extension).
+   ``lab_tests.csv`` and ``lab_tests.png`` (laboratory, published law, extension); with
+   ``--long``, ``long_shear.csv`` (dense and loose specimens sheared to 100 %).
 
 Signs: soil mechanics (compression positive); strains of the laboratory comparison are
 engineering strains as in the data, those of the criteria runs logarithmic (the model's).
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import sys
@@ -298,6 +300,42 @@ def plot_lab(tests, results, path):
     plt.close(fig)
 
 
+#: The long-shear runs (p0, e0) and the strains of their table.
+LONG = ((100e3, 0.70), (100e3, 1.00), (400e3, 0.70), (400e3, 1.00))
+LONG_AT = (0.20, 0.40, 0.60, 0.80, 0.99)
+
+
+def long_shear(runner, params: H3DParameters, oset: str, path: Path) -> None:
+    """Drained to 100 % axial strain: e and the running median of q/p at LONG_AT."""
+    t0 = time.perf_counter()
+    print("long shear: 4 runs to 100 % axial strain", flush=True)
+    tasks = []
+    for p0, e0 in LONG:
+        tasks.append((dataclasses.replace(spec("drained", p0, e0, oset), eps_max=1.0),
+                      params.to_dict()))
+    runs = runner.map(tasks)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["p0_kPa", "e0"] + [f"{k}_{100 * x:.0f}" for x in LONG_AT
+                                       for k in ("e", "q_over_p_median")])
+        for (p0, e0), run in zip(LONG, runs, strict=True):
+            if run.get("error") or "eps_a" not in run:
+                print(f"  {p0 / 1e3:.0f} kPa, e0 {e0:.2f}: not run ({run.get('error')})")
+                continue
+            ea, e = run["eps_a"], run["e"]
+            rm, c = running_median(run["q"] / run["p"]), _centres(ea)
+            row = []
+            for x in LONG_AT:
+                row += [float(e[int(np.argmin(abs(ea - x)))]),
+                        float(rm[int(np.argmin(abs(c - x)))])]
+            w.writerow([p0 / 1e3, e0] + [f"{v:.5f}" for v in row])
+            cells = " | ".join(f"{row[2 * i]:.3f} / {row[2 * i + 1]:.2f}"
+                               for i in range(len(LONG_AT)))
+            print(f"  {p0 / 1e3:.0f} kPa, e0 {e0:.2f}: e / q/p at "
+                  f"{', '.join(f'{100 * x:.0f}' for x in LONG_AT)} %: {cells}")
+    print(f"  done in {time.perf_counter() - t0:.0f} s", flush=True)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", default=PARAMS,
@@ -312,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default=str(OUT), help="results folder")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--no-lab", action="store_true", help="skip the laboratory comparison")
+    ap.add_argument("--long", action="store_true",
+                    help="also shear dense and loose specimens at 100 and 400 kPa to 100 %% "
+                         "axial strain (long_shear.csv): where one critical state is reached")
     return ap
 
 
@@ -372,6 +413,8 @@ def main(argv=None) -> int:
                     "extension (turnover)": (params, oset)}
             lab = lab_comparison(runner, laws, data)
             print(f"  done in {time.perf_counter() - t1:.0f} s", flush=True)
+        if args.long:
+            long_shear(runner, params, oset, out / "long_shear.csv")
     with (out / "criteria.csv").open("w", newline="") as f:
         keys = ["kind", "p0_kPa", "e0", "reached", "e_start", "e_end", "p_end", "eta_end",
                 "eta_end_median", "eta_peak", "eta_peak_median", "eps_peak_q", "eps_v_end",
