@@ -168,25 +168,11 @@ def test_tangent_with_per_point_weights_against_central_differences(drained):
 
 def _prototype_curve(e0, eps_max, d_eps):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "prototypes" / "critical_state"))
-    import kernel_cs as kc
-    from point import Law, Point, _solve_lateral, isotropic
+    from point import Law, drained_from_model_e0
 
     law = Law(kn_over_r_g=KFS.kn_over_r_g, kt_over_kn=KFS.kt_over_kn, phi_g=KFS.phi_g,
               mech="turnover", p1=KFS.renewal_strain, p2=KFS.renewal_load).build()
-    pt = Point(law, e0)
-    isotropic(pt, P0)
-    ea0, b, out = pt.pt[kc.EA], 0.0, []
-    while pt.pt[kc.EA] - ea0 < eps_max - 1e-12:
-        b, res = _solve_lateral(pt, d_eps, P0, b, 1e-9 * P0)
-        pt.accept(res[1], res[2])
-        for _ in range(30):
-            if sum(pt.commit_events()) == 0:
-                break
-            _, res = _solve_lateral(pt, 0.0, P0, 0.0, 1e-9 * P0)
-            pt.accept(res[1], res[2])
-        sa, sr = pt.stress
-        out.append((pt.pt[kc.EA] - ea0, (sa - sr) / ((sa + 2 * sr) / 3), pt.e))
-    return np.array(out)
+    return drained_from_model_e0(law, e0, P0, eps_max, d_eps)
 
 
 def _running_median(x, n=11):

@@ -291,16 +291,21 @@ class MaterialOperator:
 
     def commit_events(self) -> int:
         """Commit flagged events on every local point; return the global count (owned)."""
+        return self._commit_in_place(self.material.commit_events)
+
+    def _commit_in_place(self, commit) -> int:
+        """``commit(states)`` on the committed state of the owned points (counted) and of
+        the ghosts; then the stress follows; return the global count."""
         if self.state0 is self._protected:
-            # Copy on first write: events committed into the step's starting state
-            # (the controller commits only after a converged solve, so this is rare).
+            # Copy on first write: a commit into the step's starting state (the
+            # controller commits only after a converged solve, so this is rare).
             target = self.state1  # scratch, and never the protected buffer here
             target[:] = self.state0
             self.counters.add("state bytes copied", self.state0.nbytes)
             self.state0, self.state1 = target, self._take_spare()
         n = self.n_owned_points  # owned points first: count them, commit the ghosts too
-        owned = self.material.commit_events(self.state0[:n])
-        self.material.commit_events(self.state0[n:])
+        owned = commit(self.state0[:n])
+        commit(self.state0[n:])
         self._set_stress_from(self.state0)
         return self.mesh.comm.allreduce(int(owned), op=MPI.SUM)
 
@@ -308,17 +313,8 @@ class MaterialOperator:
         """The law's renewal on every local point (once per step, after the events);
         return the global count of owned points renewed (0 without renewal)."""
         if not self.material.renews:
-            return 0
-        if self.state0 is self._protected:
-            target = self.state1  # copy on first write, as in commit_events
-            target[:] = self.state0
-            self.counters.add("state bytes copied", self.state0.nbytes)
-            self.state0, self.state1 = target, self._take_spare()
-        n = self.n_owned_points
-        owned = self.material.commit_renewal(self.state0[:n])
-        self.material.commit_renewal(self.state0[n:])
-        self._set_stress_from(self.state0)
-        return self.mesh.comm.allreduce(int(owned), op=MPI.SUM)
+            return 0  # the published law: no copy, no stress update
+        return self._commit_in_place(self.material.commit_renewal)
 
     # -- output ----------------------------------------------------------------
     def quantities(self) -> dict[str, np.ndarray]:

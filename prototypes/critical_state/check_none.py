@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import kernel_cs as kc  # noqa: E402
-from point import Law, Point, _solve_lateral, isotropic  # noqa: E402
+from point import Law, drained_from_model_e0  # noqa: E402
 
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import H3DParameters  # noqa: E402
@@ -31,24 +30,7 @@ AT = (0.005, 0.01, 0.02, 0.05, 0.10, 0.15, 0.20)
 
 
 def prototype():
-    law = Law(mech="none").build()
-    pt = Point(law, E0)
-    isotropic(pt, P0)
-    ea0 = pt.pt[kc.EA]
-    out = []
-    b = 0.0
-    while pt.pt[kc.EA] - ea0 < EMAX - 1e-12:
-        b, res = _solve_lateral(pt, DA, P0, b, 1e-9 * P0)
-        pt.accept(res[1], res[2])
-        for _ in range(30):
-            nb, nr = pt.commit_events()
-            if nb + nr == 0:
-                break
-            _, res = _solve_lateral(pt, 0.0, P0, 0.0, 1e-9 * P0)
-            pt.accept(res[1], res[2])
-        sa, sr = pt.stress
-        out.append((pt.pt[kc.EA] - ea0, (sa - sr) / ((sa + 2 * sr) / 3), pt.e))
-    return np.array(out)
+    return drained_from_model_e0(Law(mech="none").build(), E0, P0, EMAX, DA)
 
 
 def package():

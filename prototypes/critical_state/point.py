@@ -164,6 +164,26 @@ def e0_model_for(law: Law, e0_lab, p0):
     return e0m
 
 
+def drained_from_model_e0(law: Law, e0_model, p0, eps_max, da, max_rounds=30):
+    """Drained triaxial compression from the model's stress-free e0 (no root find), at
+    uniform increments ``da``: rows (eps_a from the start of shear, q/p, e), one per
+    increment. What the package's ``isotropic_then_drained`` does, for comparisons."""
+    pt = Point(law, e0_model)
+    isotropic(pt, p0)
+    ea0, b, out = pt.pt[kc.EA], 0.0, []
+    while pt.pt[kc.EA] - ea0 < eps_max - 1e-12:
+        b, res = _solve_lateral(pt, da, p0, b, 1e-9 * p0)
+        pt.accept(res[1], res[2])
+        for _ in range(max_rounds):
+            if sum(pt.commit_events()) == 0:
+                break
+            _, res = _solve_lateral(pt, 0.0, p0, 0.0, 1e-9 * p0)
+            pt.accept(res[1], res[2])
+        sa, sr = pt.stress
+        out.append((pt.pt[kc.EA] - ea0, (sa - sr) / ((sa + 2 * sr) / 3), pt.e))
+    return np.array(out)
+
+
 def drained(law: Law, e0_lab, p0, eps_max=0.40, da=1e-3, da_first=2e-4, eps_fine=0.02,
             max_rounds=30, record_every=1):
     """Drained triaxial compression (sigma_r = p0) from e0_lab (after consolidation).
