@@ -6,6 +6,7 @@ import pytest
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.law.orientations import (
     ALIASES,
+    _match,
     euler_rotation,
     orientation_set,
     symmetry_group,
@@ -135,3 +136,30 @@ def test_reflections_are_refused():
     with pytest.raises(ValueError, match="rotation 0 is a reflection"):
         OrientationSet("mirror", mirror, np.ones(1))
     OrientationSet("identity", np.eye(3)[None], np.ones(1))  # a proper rotation is fine
+
+
+def _match_brute_force(p, q, tol):
+    """The definition of the match, O(n^2): the nearest rotation of p in max norm."""
+    d = np.max(np.abs(p.reshape(len(p), 1, 9) - q.reshape(1, len(q), 9)), axis=2)
+    j = np.argmin(d, axis=0)
+    return np.where(d[j, np.arange(len(q))] < tol, j, -1)
+
+
+def test_match_equals_brute_force():
+    """The hashed lookup of the symmetry reduction finds what a brute-force search does:
+    permuted copies perturbed below the tolerance, entries straddling a rounding line
+    of the lookup grid (1e-6), and rotations that are not in the set."""
+    rng = np.random.default_rng(3)
+    p = euler_rotation(*rng.uniform(0, 2 * np.pi, (3, 300))).reshape(-1, 3, 3)
+    perm = rng.permutation(300)
+    q = p[perm] + rng.uniform(-1e-11, 1e-11, (300, 3, 3))
+    # row 0 of p with an entry on a grid half-line, its copy just across it
+    p[perm[0], 0, 0] = 0.5e-6 * (2 * 123 + 1) - 1e-12
+    q[0, 0, 0] = 0.5e-6 * (2 * 123 + 1) + 1e-12
+    q[1] = euler_rotation(0.1, 0.2, 0.3)  # not in p
+    q[2, 1, 1] += 1e-6  # close, but beyond the tolerance
+    got = _match(p, q, tol=1e-9)
+    expected = _match_brute_force(p, q, 1e-9)
+    np.testing.assert_array_equal(got, expected)
+    assert got[0] == perm[0] and got[1] == -1 and got[2] == -1
+    np.testing.assert_array_equal(got[3:], perm[3:])

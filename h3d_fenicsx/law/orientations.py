@@ -211,28 +211,44 @@ def symmetry_group() -> list[tuple[np.ndarray, bool]]:
     return out
 
 
+#: Odd 64-bit multipliers of the rotation keys' hash (fixed: the matching is deterministic).
+_HASH_MULTIPLIERS = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9,
+                              0xD6E8FEB86659FD93, 0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53,
+                              0x94D049BB133111EB, 0xBF58476D1CE4E5B9, 0x2545F4914F6CDD1D],
+                             dtype=np.uint64)
+
+
 def _match(p: np.ndarray, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """Index j with ``p[j] == q[i]`` (to ``tol``, max norm) for each i, or -1.
 
-    Near-linear: rotations are looked up by their entries rounded to a grid much
-    coarser than ``tol``; the few whose entries sit next to a grid line (so that
-    two equal rotations may round apart) are matched by brute force.
+    Rotations are looked up by their entries rounded to a grid much coarser than
+    ``tol``: rows of both sets with equal rounded entries get equal keys (a 64-bit hash
+    of the nine integers; the lowest j of a key is the candidate) and a candidate is
+    accepted if it is within ``tol``. A hash collision (about 1e-9 likely for the
+    default set) or an entry next to a grid line (two equal rotations rounded apart)
+    leaves a row unmatched; those few are matched by brute force, so the result is
+    exact either way. Vectorised: the 64000 rotations of the default set are matched
+    in a few hundredths of a second (a loop over them in Python took 1.4 s per
+    symmetry element).
     """
     a = p.reshape(len(p), 9)
     b = q.reshape(len(q), 9)
     grid = 1e-6
-    table = {}
-    for j, key in enumerate(map(bytes, np.round(a / grid).astype(np.int64))):
-        table.setdefault(key, j)
+    rounded = np.round(np.concatenate([a, b]) / grid).astype(np.int64).astype(np.uint64)
+    hashed = rounded @ _HASH_MULTIPLIERS  # wraps modulo 2**64
+    _, key = np.unique(hashed, return_inverse=True)
+    key = key.reshape(-1)
+    first = np.full(key.max() + 1, len(a), dtype=np.int64)
+    np.minimum.at(first, key[: len(a)], np.arange(len(a)))  # lowest j of each key
+    j = first[key[len(a):]]
     out = np.full(len(q), -1, dtype=np.int64)
-    for i, key in enumerate(map(bytes, np.round(b / grid).astype(np.int64))):
-        j = table.get(key, -1)
-        if j >= 0 and np.max(np.abs(a[j] - b[i])) < tol:
-            out[i] = j
+    cand = np.flatnonzero(j < len(a))
+    close = np.max(np.abs(a[j[cand]] - b[cand]), axis=1) < tol
+    out[cand[close]] = j[cand[close]]
     for i in np.flatnonzero(out < 0):
-        j = int(np.argmin(np.max(np.abs(a - b[i]), axis=1)))
-        if np.max(np.abs(a[j] - b[i])) < tol:
-            out[i] = j
+        jb = int(np.argmin(np.max(np.abs(a - b[i]), axis=1)))
+        if np.max(np.abs(a[jb] - b[i])) < tol:
+            out[i] = jb
     return out
 
 
@@ -250,7 +266,7 @@ def reduce_by_symmetry(oset: OrientationSet) -> OrientationSet:
     p, w = oset.rotations, oset.weights
     group = []
     for g, swaps in symmetry_group():
-        idx = _match(p, np.einsum("ij,kjl->kil", g, p))
+        idx = _match(p, np.matmul(g, p))
         if np.all(idx >= 0) and np.allclose(w[idx], w, rtol=1e-12, atol=0.0):
             group.append((idx, swaps))
     images = np.stack([idx for idx, _ in group])  # [|H|, k]; identity included
