@@ -301,9 +301,7 @@ class H3DMaterial(Material):
         Deterministic: depends only on the flags written by ``update``. Idempotent:
         a second call finds no flags. Returns the number of meso-structures committed.
         """
-        if not (isinstance(state, np.ndarray) and state.dtype == np.float64
-                and state.flags.c_contiguous and state.ndim == 2):
-            raise ValueError("state must be a C-contiguous float64 array (committed in place)")
+        _check_in_place(state, "committed")
         return int(_k.commit_kernel(state, self.orientations.size))
 
     def commit_renewal(self, state: np.ndarray) -> int:
@@ -318,9 +316,7 @@ class H3DMaterial(Material):
         """
         if not self.renews:
             return 0
-        if not (isinstance(state, np.ndarray) and state.dtype == np.float64
-                and state.flags.c_contiguous and state.ndim == 2):
-            raise ValueError("state must be a C-contiguous float64 array (renewed in place)")
+        _check_in_place(state, "renewed")
         p = self.params
         return int(_k.renewal_kernel(state, self._rot, self._w, self.orientations.size,
                                      p.renewal_strain, p.renewal_load, self._two_r))
@@ -336,3 +332,11 @@ class H3DMaterial(Material):
             event_tol=self.event_tol,
         )
         return d
+
+
+def _check_in_place(state, what: str) -> None:
+    """A state changed in place by a kernel must be a C-contiguous 2D float64 array
+    (a converted copy would take the change instead)."""
+    if not (isinstance(state, np.ndarray) and state.dtype == np.float64
+            and state.flags.c_contiguous and state.ndim == 2):
+        raise ValueError(f"state must be a C-contiguous float64 array ({what} in place)")

@@ -498,7 +498,7 @@ class PointDriver:
             return Attempt(False, its, evals, why)
         deps = control.fixed * frac + control.free @ u
         self.state[...] = self._st1
-        self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+        self._stress_from_state()
         self.strain = self.strain + deps
         if control.predict and control.n_unknowns:
             self._candidate = (control.key, u / frac)
@@ -558,14 +558,18 @@ class PointDriver:
 
     def commit_events(self) -> int:
         n = int(self.material.commit_events(self.state))
-        self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+        self._stress_from_state()
         return n
 
     def commit_renewal(self) -> int:
         n = int(self.material.commit_renewal(self.state))
         if n:
-            self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
+            self._stress_from_state()
         return n
+
+    def _stress_from_state(self) -> None:
+        """The stress of the committed state, after it changed."""
+        self.stress = np.ascontiguousarray(self.material.stress_of(self.state))[0].copy()
 
     def step_done(self, t: float, dt: float) -> None:
         if self._candidate is not None:
