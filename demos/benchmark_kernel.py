@@ -17,13 +17,13 @@ axial step of the drained test). Each is timed stress-only and with the tangent;
 NumPy reference (:mod:`h3d_fenicsx.law.kernel_numpy`, stress only) on the elastic state
 in the same run. Rates use the process CPU time (the kernel is serial), so other jobs
 sharing the cores do not inflate or deflate them; the figure is the median over the
-repetitions. Threads (issue 12, item 4): the wall time of the thread-parallel loop over
+repetitions. Threads: the wall time of the thread-parallel loop over
 the points (``H3DMaterial(threads=True)``, ``NUMBA_NUM_THREADS`` threads) against the
 serial one, on the sliding state with the tangent. The last line is JSON (``--json``
 prints only it): M active updates per second and core, the memory of the state, the
 number of threads and their speed-up.
 
-With ``--renewal turnover`` (issue 11) the states are those of that law, and the renewal
+With ``--renewal turnover`` the states are those of that law, and the renewal
 (once per committed step) is timed on the sliding state: key ``renewal`` of the JSON line,
 M active meso-structures renewed per second and core.
 
@@ -47,7 +47,7 @@ from h3d_fenicsx.law.kernel_numpy import numpy_update
 from h3d_fenicsx.law.parameters import add_arguments, from_args
 from h3d_fenicsx.point import drivers
 
-#: Targets of issue 12 (M active updates / s / core; NumPy ratio on the elastic state).
+#: Targets of the kernel (M active updates / s / core; NumPy ratio on the elastic state).
 TARGETS = {"elastic_stress": 35.0, "elastic_tangent": 15.0, "sliding_stress": 12.0,
            "sliding_tangent": 8.0, "numpy_ratio": 15.0}
 P0 = 200e3
@@ -102,7 +102,7 @@ def time_kernel(mat, state, de, n, repeat, tangent):
 
 
 def time_renewal(mat, state, n, repeat):
-    """M active meso-structures per second and core of the renewal (issue 11), on fresh
+    """M active meso-structures per second and core of the renewal, on fresh
     copies (a renewal consumes its drive: a second call on the same state does nothing)."""
     s0 = np.ascontiguousarray(np.repeat(state, n, axis=0))
     # the drive: the strain of the last step, as after a committed step
@@ -184,7 +184,7 @@ def main(argv=None):
         f"thread, {walls[1]:.2f} on {result['threads']}: {result['threads_speedup']:.2f}x "
         "(target >= 1.8x on 2)")
     ratio = result["elastic_stress"] / result["numpy_stress"]
-    say("\ntargets (issue 12):")
+    say("\ntargets:")
     for key, target in TARGETS.items():
         value = ratio if key == "numpy_ratio" else result[key]
         say(f"  {key:16s} {value:8.2f} (target >= {target:g}): "

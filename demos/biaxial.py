@@ -6,7 +6,7 @@ Run it (inside the image, from the project folder)::
     mpirun -n 2 python demos/biaxial.py             # the default run
     python demos/biaxial.py --help                  # every option
 
-The specimen (issue 13, item 4): 50 mm x 100 mm in plane strain, the confining
+The specimen: 50 mm x 100 mm in plane strain, the confining
 pressure as a traction on both sides, smooth rigid platens, the top platen displaced
 down (:mod:`h3d_fenicsx.fem.biaxial`). With ``--D 0`` the plain displacement
 formulation (P2); with ``--D > 0`` the local second-gradient mixed formulation

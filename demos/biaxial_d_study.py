@@ -1,4 +1,4 @@
-"""How the second-gradient modulus D and the mesh set the band (issue 13, items 3 and 4).
+"""How the second-gradient modulus D and the mesh set the band.
 
 Runs ``demos/biaxial.py`` once per (mesh, D) pair (``--quick`` material and steps,
 ``--nx`` cells across the 50 mm width, to ``--final-strain``) and writes one row per run
@@ -116,7 +116,7 @@ def run_one(args, nx: int, D: float) -> dict:
 
 
 def finest_agreement(output: Path, nx_coarse: int, nx_fine: int, D: float) -> dict:
-    """How the two finest meshes of one D agree (issue 13, item 4's criteria).
+    """How the two finest meshes of one D agree (the mesh study's criteria).
 
     The force of the coarser run is interpolated at the displacements of the finer one,
     up to twice the finer run's displacement at its peak; the difference is relative to

@@ -1,4 +1,4 @@
-"""Calibrate the 3D-H law on the ten Karlsruhe fine sand tests (issue #10), and the studies.
+"""Calibrate the 3D-H law on the ten Karlsruhe fine sand tests, and the studies.
 
 Three jobs, all writing into ``demos/report/calibration/``:
 

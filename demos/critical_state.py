@@ -1,4 +1,4 @@
-"""The critical state of the 3D-H law with renewal (issue 11), measured at the material point.
+"""The critical state of the 3D-H law with renewal, measured at the material point.
 
 Run it from the project folder::
 
@@ -12,7 +12,7 @@ What it does, from top to bottom:
    law's own fit to the same sand (``demos/report/calibration/fitted.toml``); the
    laboratory files are read from ``../shared/data/karlsruhe-fine-sand`` (``--data``;
    ``--no-lab`` skips that part where the data are not at hand, e.g. in the image);
-2. runs the issue's criteria tests at the material point: drained triaxial compression to
+2. runs the criteria tests at the material point: drained triaxial compression to
    40 % axial strain from p0 = 50, 100, 200, 400 kPa and e0 = 0.70, 0.85, 1.00 (void
    ratio at the start of shearing, after the isotropic compression), and undrained tests
    from e0 = 0.80, 0.90 at 100 and 300 kPa;
@@ -65,7 +65,7 @@ E0S = (0.70, 0.85, 1.00)
 UNDRAINED = ((0.80, 100e3), (0.90, 100e3), (0.80, 300e3), (0.90, 300e3))
 EPS_MAX = 0.40
 WINDOW = (0.30, 0.40)
-#: Criteria of issue 11, item 2.
+#: The criteria of a critical state (demos/report/critical_state.md).
 LIMITS = dict(range_q_over_p=0.02, range_e=0.005, unique_e=0.01, unique_q_over_p=0.03,
               line_residual=0.01, liquefied_p=10e3, lab_q=0.10, lab_ev=0.01)
 
@@ -117,7 +117,7 @@ def measure_run(run: dict) -> dict:
 
 
 def criteria(drained: dict, undrained: dict) -> dict:
-    """The issue's criteria from the measured runs (keys: (p0, e0))."""
+    """The criteria from the measured runs (keys: (p0, e0))."""
     c: dict = {}
     full = [r for r in drained.values() if "range_e" in r]
     c["drained runs reaching 40 %"] = dict(value=len(full), limit=len(drained),
@@ -452,7 +452,7 @@ def main(argv=None) -> int:
                 wall_s=time.perf_counter() - t0)
     (out / "criteria.json").write_text(json.dumps(dict(meta=meta, criteria=crit), indent=1,
                                                   default=float) + "\n")
-    print("\ncriteria (issue 11, item 2):")
+    print("\ncriteria:")
     for name, c in crit.items():
         verdict = {True: "met", False: "NOT met", None: ""}[c["met"]]
         print(f"  {name}: {_show(c['value'])}"

@@ -7,7 +7,7 @@ Run it (inside the image, from the project folder)::
     mpirun -n 2 python demos/footing.py --mesh-study   # three meshes, the limit load
     python demos/footing.py --help                  # every option
 
-The model (issue 13, item 5; :mod:`h3d_fenicsx.fem.footing`): a footing of width B
+The model (:mod:`h3d_fenicsx.fem.footing`): a footing of width B
 on the surface of a weightless layer under a surcharge q0, so that the initial state
 is uniform (every point at the isotropic state p = q0 of a material-point isotropic
 compression). Half domain by symmetry, ``[0, L] x [-H, 0]`` with L = 10 B and H = 5 B

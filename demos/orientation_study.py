@@ -1,4 +1,4 @@
-"""Orientation-set and step-size study for the 3D-H law (kernel issue, deliverable 2).
+"""Orientation-set and step-size study for the 3D-H law at the material point.
 
 Question: which orientation set (and which axial strain increment) keeps the
 material-point response of a drained triaxial test at 200 kPa to 25 % axial

@@ -41,7 +41,7 @@ def main() -> None:
     _exercise(H3DMaterial(literal))  # the general kernel
     _exercise(H3DMaterial(literal, threads=True))
     turnover = params.with_overrides(renewal="turnover", orientations="product:2x2x2")
-    _exercise(H3DMaterial(turnover))  # the renewal (issue 11)
+    _exercise(H3DMaterial(turnover))  # the renewal turnover
     print(f"numba kernels compiled in {time.perf_counter() - t0:.1f} s")
 
 

@@ -10,7 +10,7 @@ theta)``, and the band is the line (inclination and bin) along which the excess 
 band: of a V- or X-shaped pattern, its longest branch; bins with less than half the
 median number of cells, cut off by a corner, are left out). Its width is the full width
 at half maximum of the binned mean profile across it above the median (the level
-outside the band), interpolated between bins (issue 13, item 4). The inclinations of
+outside the band), interpolated between bins. The inclinations of
 Coulomb, Roscoe and Arthur to compare with: :func:`theory_angles`.
 
 The measure is only as fine as the mesh: bins are one mesh size wide, so a width below

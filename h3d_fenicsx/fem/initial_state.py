@@ -1,4 +1,4 @@
-"""The initial state of an FE model from a void-ratio field (issue 13, item 2).
+"""The initial state of an FE model from a void-ratio field.
 
 Every quadrature point takes the e0 of the field at its coordinates
 (:mod:`h3d_fenicsx.fem.void_ratio_field`), starts stress-free at its own alpha0

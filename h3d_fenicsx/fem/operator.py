@@ -121,7 +121,7 @@ class MaterialOperator:
         self.n_owned_points = cmap.size_local * n_qp
         self.state0 = np.ascontiguousarray(material.initial_state(self.n_points))
         self.state1 = self.state0.copy()
-        #: The committed state of the step in progress, never written (or None).
+        #: The committed state of the current step, never written (or None).
         self._protected: np.ndarray | None = None
         #: A third state buffer, free for the trial state (or None until needed).
         self._spare: np.ndarray | None = None

@@ -1,4 +1,4 @@
-"""Initial void ratio as a field (issue 13, item 2): functions of the coordinates.
+"""Initial void ratio as a field: functions of the coordinates.
 
 A field is any callable ``e0(x)`` of the physical coordinates ``x`` (``[n, 3]``, m; z = 0
 in plane strain) returning ``[n]`` void ratios. Because it is a function of the

@@ -4,7 +4,7 @@
 algorithm, the state layout, the sign convention and the tangent are documented).
 Importing this module needs only numpy and numba.
 
-Buckling events (H3D-NOTES §4, issue 3). A contact *opens* when its overlap
+Buckling events (H3D-NOTES §4). A contact *opens* when its overlap
 ``2 r_g - d`` falls below ``-event_tol * 2 r_g`` (``event_tol = 1e-12``: the band
 sits just below zero, far above round-off of the overlaps, so an exactly touching
 contact such as those of the stress-free initial state never triggers it; physically
@@ -97,7 +97,7 @@ class H3DMaterial(Material):
         self.event_tol = float(event_tol)
         self.threads = bool(threads)
         k = oset.size
-        #: Renewal (issue 11): per-point weights and the strain of the last renewal are
+        #: Renewal: per-point weights and the strain of the last renewal are
         #: kept after the meso-structures (``wofs`` their offset; 0 = the set's weights).
         self.renews = params.renewal == "turnover"
         self._wofs = _k.NX + _k.NF * k if self.renews else 0

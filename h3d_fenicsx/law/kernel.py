@@ -29,7 +29,7 @@ State layout per point (float64, contiguous):
     (contact law eq. A2). ``sA``, ``sB`` are stored and equal ``l2 / (2 d1)``,
     ``l3 / (2 d3)`` (eq. 8 across n) because the sub-step computes them so.
 
-With the renewal ``turnover`` (issue 11, :func:`renewal_kernel`) a block follows the
+With the renewal ``turnover`` (:func:`renewal_kernel`) a block follows the
 meso-structures at ``wofs = NX + NF K``: the per-point weight of each meso-structure (K
 doubles; they replace the set's weights in the average (16)) and the total strain at the
 last renewal (6, Mandel, tension positive). The published law has no such block
@@ -640,7 +640,7 @@ def pending_kernel(state, nk, counts):
         counts[p] = c
 
 
-# -- renewal (issue 11): meso-structures regained as the point is sheared ----------------
+# -- renewal: meso-structures regained as the point is sheared ---------------------------
 # Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
 _ALPHA_LO = math.radians(45.0)
 _ALPHA_HI = math.acos((math.sqrt(7.0 / 3.0) - 1.0) / 2.0)
@@ -687,7 +687,7 @@ def _fresh(s, c, delta, two_r):
 
 @numba.njit(**_JIT)
 def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
-    """Renewal ``turnover`` (issue 11), applied in place once per committed load step.
+    """Renewal ``turnover``, applied in place once per committed load step.
 
     The drive is the strain increment since the last renewal, ``de`` (compression
     positive, from the total strain and the renewal block's reference), through its

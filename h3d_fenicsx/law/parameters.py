@@ -25,7 +25,7 @@ from pathlib import Path
 #: Allowed values of the string options.
 LOCALISATIONS = ("normal", "literal")
 BUCKLINGS = ("meso", "hexagon")
-#: Renewal mechanisms (issue 11): ``none`` is the published law.
+#: Renewal mechanisms: ``none`` is the published law.
 RENEWALS = ("none", "turnover")
 #: Parameters of the renewal, with their defaults; ``to_dict`` leaves them out while
 #: ``renewal = "none"``, so that the published law's parameter dict (and every key
@@ -157,7 +157,7 @@ class H3DParameters:
             refine the path of the tangential forces within a step.
         renewal: ``"none"`` (default: the published law, meso-structures are only
             lost) or ``"turnover"``: the material point regains load-carrying
-            meso-structures as it is sheared (issue 11, ``demos/report/critical_state.md``):
+            meso-structures as it is sheared (``demos/report/critical_state.md``):
             the weight of the buckled ones is regained along the orientations the
             deviatoric strain increment compresses, and every living population is
             renewed at the rate ``d eps_q / renewal_strain``, by fresh meso-structures at
@@ -394,7 +394,7 @@ _CLI = (
     ("--localisation", "localisation", str, "kinematic localisation: normal | literal"),
     ("--buckling", "buckling", str, "buckling rule: meso | hexagon"),
     ("--substeps", "substeps", int, "implicit kernel sub-steps per load step"),
-    ("--renewal", "renewal", str, "renewal of meso-structures: none | turnover (issue 11)"),
+    ("--renewal", "renewal", str, "renewal of meso-structures: none | turnover"),
     ("--renewal-strain", "renewal_strain", float,
      "turnover: deviatoric strain over which meso-structures are renewed (gamma_t)"),
     ("--renewal-load", "renewal_load", float,

@@ -1,7 +1,7 @@
 """Material-point work on batches of points: the isotropic preload of a void-ratio field.
 
-A boundary value problem whose initial void ratio varies from point to point (issue 13,
-item 2) starts every point from its own stress-free state (alpha0 of its e0, eq. 20)
+A boundary value problem whose initial void ratio varies from point to point
+starts every point from its own stress-free state (alpha0 of its e0, eq. 20)
 and compresses it isotropically to the confining pressure, as the homogeneous specimen
 does at one point (:func:`h3d_fenicsx.point.drivers.isotropic_compression`, paper
 section 4.2). Each distinct e0 is computed once. A few distinct values (material zones)
