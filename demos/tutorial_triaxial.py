@@ -57,8 +57,9 @@ from h3d_fenicsx.point.drivers import isotropic_compression
 # strain: seconds); in a notebook the defaults are used.
 
 # %%
-MESHES = Path(__file__).resolve().parent.parent / "meshes" if "__file__" in globals() \
-    else Path("meshes")
+# The project's meshes/ folder (a notebook runs in demos/, where __file__ is not set).
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
+MESHES = HERE.parent / "meshes"
 parser = argparse.ArgumentParser(description="A drained triaxial test, built step by step.")
 parser.add_argument("--material", choices=["h3d", "elastic"], default="h3d")
 parser.add_argument("--orientations", default="turned:12x12x12+sym",
@@ -72,6 +73,14 @@ parser.add_argument("--final-strain", type=float, default=0.05, help="final axia
 parser.add_argument("--output", type=Path, default=None, help="write the history as CSV")
 in_notebook = "ipykernel" in sys.modules
 args = parser.parse_args([] if in_notebook else None)
+# A bad value stops here (exit status 2, one line naming it), before any work.
+if not args.p0 > 0:
+    parser.error(f"--p0 {args.p0} Pa is not allowed: it must be > 0")
+if not 0 < args.step <= args.final_strain <= 0.5:
+    parser.error(f"--step {args.step} and --final-strain {args.final_strain} are not allowed: "
+                 "0 < step <= final strain <= 0.5")
+if not args.mesh.is_file():
+    parser.error(f"--mesh {str(args.mesh)!r} does not exist (see meshes/*.msh)")
 comm = MPI.COMM_WORLD
 p0 = args.p0
 
@@ -101,11 +110,14 @@ du = fem.Function(V, name="displacement_increment")
 # call of `material.update` per Newton iterate.
 
 # %%
-if args.material == "h3d":
-    params = default_parameters().with_overrides(orientations=args.orientations, substeps=1)
-    material = H3DMaterial(params)
-else:
-    material = LinearElastic(args.young, args.poisson)
+try:
+    if args.material == "h3d":
+        params = default_parameters().with_overrides(orientations=args.orientations, substeps=1)
+        material = H3DMaterial(params)
+    else:
+        material = LinearElastic(args.young, args.poisson)
+except ValueError as exc:  # a parameter out of range, an unknown orientation set
+    parser.error(str(exc))
 preload = isotropic_compression(material, p0, n_steps=20)
 op = MaterialOperator(msh, material, du, quadrature_degree=1)
 op.set_state(np.broadcast_to(preload.state, op.state0.shape))

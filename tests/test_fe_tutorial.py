@@ -63,3 +63,16 @@ def test_h3d_tutorial_is_the_material_point(monkeypatch, material_point):
     assert_specimen_is_material_point(fe, material_point, ns["n_points"], ns["stepper"])
     # Buckling events in the first steps and q well above p0: not a trivial comparison.
     assert material_point.events[1:].sum() > 0 and fe["q"].max() > 3 * P0
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--step", "0"], "--step 0.0"),
+    (["--p0", "-1"], "--p0 -1.0"),
+    (["--material", "elastic", "--poisson", "0.5"], "0.5"),
+    (["--orientations", "turned:0x4x4"], "turned:0x4x4"),
+])
+def test_tutorial_bad_input_exits_2(monkeypatch, capsys, args, named):
+    with pytest.raises(SystemExit) as exit_info:
+        run_tutorial(monkeypatch, *args)
+    assert exit_info.value.code == 2
+    assert named in capsys.readouterr().err.strip().splitlines()[-1]
