@@ -2,7 +2,7 @@
 
 Run it (inside the image, from the project folder)::
 
-    mpirun -n 2 python demos/triaxial.py            # the default test (about 2 minutes)
+    mpirun -n 2 python demos/triaxial.py            # the default test (about 5 minutes)
     mpirun -n 2 python demos/triaxial.py --quick    # a coarser version (seconds)
     python demos/triaxial.py --help                 # every option
 
