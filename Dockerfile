@@ -61,7 +61,6 @@ RUN pip install --no-cache-dir dolfinx-external-operator==0.11.0 \
 COPY --chown=h3d:h3d demos /home/h3d/h3d-fenicsx/demos
 COPY --chown=h3d:h3d meshes /home/h3d/h3d-fenicsx/meshes
 COPY --chown=h3d:h3d tests /home/h3d/h3d-fenicsx/tests
-COPY --chown=h3d:h3d prototypes /home/h3d/h3d-fenicsx/prototypes
 COPY --chown=h3d:h3d pyproject.toml /home/h3d/h3d-fenicsx/
 
 USER h3d

@@ -1,10 +1,11 @@
-"""Renewal ``turnover`` (issue 11): what is regained, checked by physics and numbers.
+"""Renewal ``turnover``: what is regained, checked by physics and numbers.
 
 The published law (``renewal = "none"``) must be untouched; with ``turnover`` the weights
 stay positive and sum to one with the pool, nothing is regained under isotropic
 increments, the rule is frame invariant, the tangent within a step is exact with the
-per-point weights, and the material point agrees with the independent prototype of
-``prototypes/critical_state`` (an in-step implementation of the same mechanism).
+per-point weights, and the material point agrees with the independent reference of
+``tests/reference`` (written from the equations, importing nothing from the package),
+which is itself checked against hand values of the published law (eqs. 20, B4).
 """
 
 import math
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference import h3d_reference as ref
 
 from h3d_fenicsx.law import kernel as K
 from h3d_fenicsx.law.h3d import H3DMaterial
@@ -23,8 +25,8 @@ from h3d_fenicsx.point.drivers import DriverOptions, isotropic_compression, isot
 
 pytestmark = pytest.mark.serial  # material-point tests: not again under MPI
 
-# The prototype's fit of the ten KFS tests (prototypes/critical_state/README.md), r_g of
-# the package: only kn / r_g matters.
+# The material-point fit of the ten KFS tests that started the calibration of the
+# renewal (demos/report/critical_state.md), r_g of the package: only kn / r_g matters.
 R_G = 3.0e-4
 KFS = H3DParameters(kn=1.858e8 * R_G, kt_over_kn=0.893, phi_g=29.12, e0=0.70, r_g=R_G,
                     renewal="turnover", renewal_strain=0.0367, renewal_load=1.0)
@@ -166,35 +168,153 @@ def test_tangent_with_per_point_weights_against_central_differences(drained):
     assert mat.quantities(s1)["sliding_fraction"][0] == 0.0  # the last one was elastic
 
 
-def _prototype_curve(e0, eps_max, d_eps):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "prototypes" / "critical_state"))
-    from point import Law, drained_from_model_e0
-
-    law = Law(kn_over_r_g=KFS.kn_over_r_g, kt_over_kn=KFS.kt_over_kn, phi_g=KFS.phi_g,
-              mech="turnover", p1=KFS.renewal_strain, p2=KFS.renewal_load).build()
-    return drained_from_model_e0(law, e0, P0, eps_max, d_eps)
-
-
-def _running_median(x, n=11):
-    return np.median(np.lib.stride_tricks.sliding_window_view(x, n), axis=1)
+def reference_law(params: H3DParameters, oset: OrientationSet) -> ref.Law:
+    """The independent reference (tests/reference) on the package's parameters and set."""
+    return ref.Law(kn=params.kn, kt=params.kt, phi_g=params.phi_g, r_g=params.r_g,
+                   e0=params.e0, rotations=oset.rotations, weights=oset.weights,
+                   axisymmetric=oset.axisymmetric, renewal=params.renewal == "turnover",
+                   gamma_t=params.renewal_strain, chi=params.renewal_load)
 
 
-@pytest.mark.parametrize("e0", [0.70, 0.95])
-def test_material_point_agrees_with_the_independent_prototype(e0):
-    """The prototype mixes the newcomers inside the step, the package commits them after
-    it (then re-equilibrates): the two splits differ at first order in the increment.
-    Measured at 1e-3 to 12 %: median |q/p difference| 0.011-0.013, after a running median
-    of 11 steps at most 0.016 (dense) and 0.048 (loose: its one-step drops after
-    buckling cascades fall on other steps), e within 6e-4 and 3.2e-3."""
-    proto = _prototype_curve(e0, 0.12, 1e-3)
-    res = isotropic_then_drained(material(params=KFS.with_overrides(e0=e0)), P0, 0.12, 1e-3,
-                                 options=AXI)
-    n = len(proto)
-    assert len(res.eps_a) == n + 1 and np.abs(proto[:, 0] - res.eps_a[1:]).max() < 1e-12
-    a, b = proto[:, 1], res.q_over_p[1:]
-    assert np.median(np.abs(a - b)) < 0.02
-    assert np.abs(_running_median(a) - _running_median(b)).max() < 0.06
-    assert np.abs(proto[:, 2] - res.e[1:]).max() < 0.004
+def test_reference_opening_angle_and_void_ratio_hand_values():
+    """Eq. (20) and its domain in the reference: the values of H3D-NOTES §3."""
+    for e0, deg in ((0.43, 45.61), (0.53, 48.12), (0.63, 50.79), (0.70, 52.80)):
+        assert math.degrees(ref.alpha_of_void_ratio(e0)) == pytest.approx(deg, abs=0.005)
+        par = KFS.with_overrides(e0=e0)
+        assert math.degrees(reference_law(par, orientation_set("axisym:4x4")).alpha0) == \
+            pytest.approx(par.alpha0, abs=1e-10)
+    assert ref.void_ratio_of_alpha(ref.ALPHA_MIN) == pytest.approx(0.405, abs=5e-4)
+    assert ref.void_ratio_of_alpha(ref.ALPHA_MAX) == pytest.approx(1.0895, abs=5e-5)
+    assert math.degrees(ref.ALPHA_MAX) == pytest.approx(74.71, abs=0.005)
+
+
+def _hexagon_forces(law, start, dl):
+    """(F1a, F2) of eqs. (9a), (9b) after the reference's increment ``dl`` of one hexagon
+    (start = l1, l2, d1, alpha, T1), and whether contact 1 slid."""
+    l1, l2, d1, a, t1 = (np.array([v]) for v in start)
+    x, al, t, slid, bad = ref.hexagon_increment(l1, l2, np.array([dl[0]]), np.array([dl[1]]),
+                                                d1, a, t1, law)
+    assert not bad[0]
+    n1 = law.kn * (law.two_r - x[0])
+    return np.array([n1 * math.cos(al[0]) + t[0] * math.sin(al[0]),
+                     n1 * math.sin(al[0]) - t[0] * math.cos(al[0])]), bool(slid[0])
+
+
+def test_reference_hexagon_stiffness_is_eq_B4_and_the_corrected_plastic_form():
+    """The reference's hexagon increment, differentiated numerically: elastic, eq. (B4)
+    (exact there); sliding, the general form of H3D-NOTES §2 (A = kn xi tan(phi_g),
+    B = 0). Measured: 3e-11 (elastic, central, h = 1e-6 2 r) and 5e-9-7e-9 (sliding,
+    one-sided Richardson, h = 1e-7 2 r) of the largest entry."""
+    oset = orientation_set("axisym:16x16+sym")
+    law = reference_law(KFS, oset)
+    kn, kt, mu, two_r = law.kn, law.kt, law.mu, law.two_r
+
+    def stiffness(d1, a, t1, big_a, big_b):
+        s, c = math.sin(a), math.cos(a)
+        n1 = kn * (two_r - d1)
+        f1, f2 = n1 * c + t1 * s, n1 * s - t1 * c
+        det = 2 / kn * ((big_b * s + big_a * d1 * c) * (s + 1) - f2 * s + kn * d1 * c * c
+                        + 2 * kn * d1)
+        x = np.array([2 * d1 * c, (big_b * (1 + s) - f2) / kn + 2 * d1 * s]) / det
+        y = np.array([-2 * s, big_a * (1 + s) / kn + 3 * c]) / det
+        return np.array([(-kn * c - big_a * s) * x + (big_b * s - f2) * y,
+                         (-kn * s + big_a * c) * x + (f1 - big_b * c) * y]), np.array([f1, f2])
+
+    # elastic: a hexagon A of the isotropically compressed point (T1 != 0), and (B4)
+    pt, _ = ref.isotropic(law, P0)
+    l1, l2, d1, a, t1 = pt.branch[0, 0], pt.branch[0, 1], pt.d[0, 0], pt.alpha[0, 0], pt.T[0, 0]
+    assert abs(t1) > 0.05 * kn * (two_r - d1)
+    s, c = math.sin(a), math.cos(a)
+    f1, f2 = kn * (two_r - d1) * c + t1 * s, kn * (two_r - d1) * s - t1 * c
+    bb = kt * d1  # B_1 of (A4), elastic (A_1 = 0)
+    b4 = np.array([[2 * (f2 * s - kn * d1 * c * c - kt * d1 * s * s),
+                    (kt * d1 * s - f2) * 3 * c - c * (bb * s + bb - f2 + 2 * kn * d1 * s)],
+                   [2 * (kt - kn) * d1 * s * c - 2 * f1 * s,
+                    (f1 - kt * d1 * c) * 3 * c - s * (bb * s + bb - f2 + 2 * kn * d1 * s)]])
+    b4 /= 2 / kn * (bb * s * (s + 1) - f2 * s + kn * d1 * c * c + 2 * kn * d1)
+    general, _ = stiffness(d1, a, t1, 0.0, kt * d1)
+    np.testing.assert_allclose(general, b4, rtol=1e-12)
+    h = 1e-6 * two_r
+    fd = np.zeros((2, 2))
+    for j in range(2):
+        u = h * np.eye(2)[j]
+        (fp, sp), (fm, sm) = (_hexagon_forces(law, (l1, l2, d1, a, t1), v) for v in (u, -u))
+        assert not (sp or sm)
+        fd[:, j] = (fp - fm) / (2 * h)
+    assert np.abs(fd - b4).max() < 1e-8 * np.abs(b4).max()
+    # sliding: a balanced hexagon on the Coulomb cone, pushed on along it
+    d1, a = two_r * (1 - 1e-3), math.radians(55.0)
+    s, c = math.sin(a), math.cos(a)
+    n1 = kn * (two_r - d1)
+    t1 = mu * n1
+    l1 = two_r - (n1 * c + t1 * (1 + s)) / kn + 2 * d1 * c  # (9c) with G2 = T1, (8)
+    k_pl, f0 = stiffness(d1, a, t1, kn * mu, 0.0)
+    h = 1e-7 * two_r
+    for u in (np.array([0.0, 1.0]), np.array([-1.0, 0.0])):
+        (f_h, s1), (f_2h, s2) = (_hexagon_forces(law, (l1, 2 * d1 * s, d1, a, t1), m * h * u)
+                                 for m in (1, 2))
+        assert s1 and s2
+        fd = 2 * (f_h - f0) / h - (f_2h - f0) / (2 * h)
+        assert np.abs(fd - k_pl @ u).max() < 1e-6 * np.abs(k_pl).max()
+
+
+def test_reference_isotropic_compression_equals_the_package():
+    """Isotropic compression to 200 kPa in 20 stress increments: e(p) of the reference
+    and of the package agree to 1e-12 (measured 1e-15 on both sets); the stress is
+    isotropic and nothing buckles or is renewed."""
+    for name in ("axisym:16x16+sym", "turned:8x8x8+sym"):
+        oset = orientation_set(name)
+        law = reference_law(KFS, oset)
+        pt, es = ref.isotropic(law, P0)
+        opts = AXI if oset.axisymmetric else DriverOptions()
+        pkg = isotropic_compression(H3DMaterial(KFS, oset), P0, options=opts)
+        assert len(es) == 20 and np.abs(np.array(es) - pkg.e[1:]).max() < 1e-12
+        assert es[-1] < KFS.e0 - 1e-3  # it did compress
+        sig = ref.stress(law, pt)
+        assert np.abs(sig - P0 * np.eye(3)).max() < 1e-9 * P0
+        assert not pt.buckled.any() and np.array_equal(pt.w, oset.weights)
+
+
+def _reference_and_package(name, e0, eps_max):
+    par = KFS.with_overrides(e0=e0)
+    oset = orientation_set(name)
+    law = reference_law(par, oset)
+    pt, _ = ref.isotropic(law, P0)
+    rows, end = ref.drained(law, pt, P0, eps_max, 1e-3)
+    opts = AXI if oset.axisymmetric else DriverOptions(axisymmetric=True)
+    mat = H3DMaterial(par, oset)
+    return law, rows, end, mat, isotropic_then_drained(mat, P0, eps_max, 1e-3, options=opts)
+
+
+@pytest.mark.parametrize("name, e0, eps_max", [
+    ("axisym:16x16+sym", 0.70, 0.05),
+    pytest.param("axisym:16x16+sym", 0.70, 0.12, marks=pytest.mark.slow),
+    pytest.param("axisym:16x16+sym", 0.95, 0.12, marks=pytest.mark.slow),
+    pytest.param("turned:8x8x8+sym", 0.80, 0.04, marks=pytest.mark.slow),
+])
+def test_material_point_agrees_with_the_independent_reference(name, e0, eps_max):
+    """The package's drained run with ``turnover`` against the reference of
+    ``tests/reference`` (written from the equations, sharing no code with the package):
+    the same events in every step, q/p and e along the curve, the per-point weights and
+    the buckled set at the end. Measured to 12 %: q/p within 2.3e-8 (dense) and 9.4e-9
+    (loose), e within 3.7e-10 and 1.7e-10 (the Newton tolerance of the package's
+    driver). The package with renewal_strain x 1.1 differs by 0.12 in q/p (median
+    0.004), with renewal_load x 0.9 by 0.10 (0.003), with kt x 1.01 by 1.5e-3; each
+    also in e and (but kt) in the events of about 50 steps."""
+    law, rows, pt, mat, res = _reference_and_package(name, e0, eps_max)
+    n = len(rows)
+    assert n == round(eps_max / 1e-3) and len(res.eps_a) == n + 1
+    assert np.abs(rows[:, 0] - res.eps_a[1:]).max() < 1e-12
+    np.testing.assert_array_equal(rows[:, 3], res.events[1:])
+    assert rows[:, 3].sum() > 10  # buckling happened, so the pool was regained
+    assert np.abs(rows[:, 1] - res.q_over_p[1:]).max() < 1e-6
+    assert np.abs(rows[:, 2] - res.e[1:]).max() < 1e-8
+    meso = mat.meso_state(res.state)
+    np.testing.assert_array_equal(meso["buckled_a"][0], pt.buckled)
+    np.testing.assert_allclose(meso["weight"][0], np.where(pt.buckled, 0.0, pt.w), rtol=0,
+                               atol=1e-9 * law.weights.max())
+    w, alive, pool = weights_and_pool(mat, res.state)
+    assert pool[0] > 0.0 and abs(pt.w[~pt.buckled].sum() + pool[0] - 1.0) < 1e-9
 
 
 def test_loose_contracts_and_hardens_dense_peaks_and_dilates():
