@@ -176,6 +176,20 @@ def reference_law(params: H3DParameters, oset: OrientationSet) -> ref.Law:
                    gamma_t=params.renewal_strain, chi=params.renewal_load)
 
 
+def test_reference_imports_nothing_from_the_package():
+    """Independence by construction: the reference's imports are the standard library,
+    NumPy and SciPy (it gets the orientation set and parameters as plain arrays)."""
+    import ast
+
+    tree = ast.parse(Path(ref.__file__).read_text())
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+             for a in n.names}
+    names |= {n.module.split(".")[0] for n in ast.walk(tree)
+              if isinstance(n, ast.ImportFrom) and n.module}
+    assert names <= {"__future__", "math", "warnings", "dataclasses", "functools", "numpy",
+                     "scipy"}, names
+
+
 def test_reference_opening_angle_and_void_ratio_hand_values():
     """Eq. (20) and its domain in the reference: the values of H3D-NOTES §3."""
     for e0, deg in ((0.43, 45.61), (0.53, 48.12), (0.63, 50.79), (0.70, 52.80)):
@@ -305,6 +319,7 @@ def test_material_point_agrees_with_the_independent_reference(name, e0, eps_max)
     n = len(rows)
     assert n == round(eps_max / 1e-3) and len(res.eps_a) == n + 1
     assert np.abs(rows[:, 0] - res.eps_a[1:]).max() < 1e-12
+    assert res.cuts.sum() == 0  # the reference has no cut-backs (they split a renewal)
     np.testing.assert_array_equal(rows[:, 3], res.events[1:])
     assert rows[:, 3].sum() > 10  # buckling happened, so the pool was regained
     assert np.abs(rows[:, 1] - res.q_over_p[1:]).max() < 1e-6
