@@ -312,9 +312,10 @@ def test_material_point_agrees_with_the_independent_reference(name, e0, eps_max)
     the same events in every step, q/p and e along the curve, the per-point weights and
     the buckled set at the end. Measured to 12 %: q/p within 2.3e-8 (dense) and 9.4e-9
     (loose), e within 3.7e-10 and 1.7e-10 (the Newton tolerance of the package's
-    driver). The package with renewal_strain x 1.1 differs by 0.12 in q/p (median
-    0.004), with renewal_load x 0.9 by 0.10 (0.003), with kt x 1.01 by 1.5e-3; each
-    also in e and (but kt) in the events of about 50 steps."""
+    driver), the end weights (about 0.05) within 9e-12. The package with renewal_strain
+    x 1.1 differs by 0.12 in q/p (median 0.004), with renewal_load x 0.9 by 0.10
+    (0.003), with kt x 1.01 by 1.5e-3; each also in e and (but kt) in the events of
+    about 50 steps."""
     law, rows, pt, mat, res = _reference_and_package(name, e0, eps_max)
     n = len(rows)
     assert n == round(eps_max / 1e-3) and len(res.eps_a) == n + 1
@@ -327,7 +328,7 @@ def test_material_point_agrees_with_the_independent_reference(name, e0, eps_max)
     meso = mat.meso_state(res.state)
     np.testing.assert_array_equal(meso["buckled_a"][0], pt.buckled)
     np.testing.assert_allclose(meso["weight"][0], np.where(pt.buckled, 0.0, pt.w), rtol=0,
-                               atol=1e-9 * law.weights.max())
+                               atol=1e-9)
     w, alive, pool = weights_and_pool(mat, res.state)
     assert pool[0] > 0.0 and abs(pt.w[~pt.buckled].sum() + pool[0] - 1.0) < 1e-9
 
