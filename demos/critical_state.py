@@ -436,7 +436,7 @@ def main(argv=None) -> int:
                 for t, e in zip(tests, errors, strict=True):
                     w.writerow([t.name, f"{t.p0 / 1e3:.1f}", f"{t.e0:.4f}", name,
                                 f"{100 * e['mean_err_q']:.2f}", f"{100 * e['mean_err_ev']:.3f}"]
-                               + [f"{100 * e[f'err_q_{cal._pct(s)}']:.2f}"
+                               + [f"{100 * e[f'err_q_{cal.compare._pct(s)}']:.2f}"
                                   for s in cal.REPORT_STRAINS])
                 mq = float(np.nanmean([e["mean_err_q"] for e in errors]))
                 mv = float(np.nanmean([e["mean_err_ev"] for e in errors]))

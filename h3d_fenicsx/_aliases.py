@@ -47,9 +47,12 @@ class _AliasLoader(importlib.abc.Loader):
         pass  # already executed under its own name
 
     def get_code(self, fullname):
-        """For ``python -m OLD_NAME``: runpy executes the new module's code."""
+        """For ``python -m OLD_NAME``: runpy executes the new module's code (a package's
+        ``__main__``, as ``python -m`` of the package would)."""
         spec = importlib.util.find_spec(self.target)
-        return spec.loader.get_code(self.target)
+        if spec.submodule_search_locations is not None:
+            spec = importlib.util.find_spec(self.target + ".__main__")
+        return spec.loader.get_code(spec.name)
 
 
 class _AliasFinder(importlib.abc.MetaPathFinder):

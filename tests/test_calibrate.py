@@ -28,6 +28,7 @@ require("scipy")  # the optimiser (skipped on a host without it, never in the im
 from h3d_fenicsx.law.parameters import H3DParameters, default_parameters  # noqa: E402
 from h3d_fenicsx.point import calibrate as cal  # noqa: E402
 from h3d_fenicsx.point import labdata  # noqa: E402
+from h3d_fenicsx.point.calibrate import runs as cal_runs  # noqa: E402
 
 pytestmark = pytest.mark.serial
 
@@ -191,7 +192,7 @@ def test_model_e0_gives_the_laboratory_void_ratio_after_compression():
     assert run["e0_model"] == pytest.approx(syn.E0_MODEL, abs=1e-7)  # the generating e0
     # a laboratory e0 beyond the model's domain names the test and the value
     bad = cal.RunSpec(**{**spec.__dict__, "e_lab": 1.2, "name": "loose-one"})
-    with pytest.raises(cal._DomainError, match=r"loose-one.*1\.2000.*above 1\.0894"):
+    with pytest.raises(cal_runs._DomainError, match=r"loose-one.*1\.2000.*above 1\.0894"):
         cal.model_e0(H3DParameters.from_dict({**pd, "orientations": syn.FAST_SET}), bad)
 
 
@@ -271,7 +272,7 @@ def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
                       "--eps-range", "0:0.10", "--jobs", "1", "--no-check", "--quiet",
                       "--out", str(tmp_path / name)] + FAST + ([] if plots else ["--no-plots"]))
     with ProcessPoolExecutor(2, mp_context=get_context("spawn"),
-                             initializer=cal._worker_init) as ex:
+                             initializer=cal_runs._worker_init) as ex:
         codes = list(ex.map(cal.main, argv.values()))
     assert codes == [0, 0]
     for name in argv:
