@@ -21,7 +21,7 @@ from h3d_fenicsx.point.labdata import LabTest
 
 @dataclasses.dataclass
 class ObjectiveOptions:
-    """How readings are compared (see the module docstring).
+    """How readings are compared (see the package docstring, :mod:`h3d_fenicsx.point.calibrate`).
 
     Attributes:
         eps_range: (low, high) of the axial strain (triaxial tests) of the readings used,
@@ -119,7 +119,7 @@ def _trapezoid_weights(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def prepare_target(test: LabTest, opts: ObjectiveOptions) -> Target:
-    """Select, weight and normalise the readings of one test (module docstring).
+    """Select, weight and normalise the readings of one test (the package docstring).
 
     Raises:
         CalibrationError: no reading of the test inside the strain range.
