@@ -66,7 +66,7 @@ def write_fitted_toml(result: CalibrationResult, path) -> Path:
         "e0": "initial void ratio (eq. 20 -> alpha0)",
         "r_g": "grain radius (m)",
     }
-    comments.update(renewal="renewal of meso-structures (issue 11)",
+    comments.update(renewal="renewal of meso-structures (none: the published law; turnover)",
                     renewal_strain="gamma_t: deviatoric strain of a meso-structure's life",
                     renewal_load="chi: load of a reborn meso-structure / mean overlap")
     for key in ("kn", "kt_over_kn", "phi_g", "e0", "r_g", "orientations", "substeps",
