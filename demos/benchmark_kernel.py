@@ -41,11 +41,11 @@ import time
 import numba
 import numpy as np
 
+from h3d_fenicsx import point as drivers
 from h3d_fenicsx.law import kernel as _k
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.kernel_numpy import numpy_update
 from h3d_fenicsx.law.parameters import add_arguments, from_args
-from h3d_fenicsx.point import drivers
 
 #: Targets of issue 12 (M active updates / s / core; NumPy ratio on the elastic state).
 TARGETS = {"elastic_stress": 35.0, "elastic_tangent": 15.0, "sliding_stress": 12.0,

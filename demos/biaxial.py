@@ -56,9 +56,9 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from h3d_fenicsx.fem.run_control import add_restart_arguments
+from h3d_fenicsx.cli import add_restart_arguments, check_writable_folder, parameters_from_cli
 from h3d_fenicsx.law import parameters as h3d_parameters
-from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
+from h3d_fenicsx.point.driver import DriverError
 
 #: The default run and the --quick one (cells across the width, how squares are cut,
 #: orientation set, axial strain increment and final strain in %). turned:8x8x8+sym (775

@@ -153,9 +153,9 @@ def fidelity(orientations: str = "turned:8x8x8+sym", p0: float = 200e3,
     over the test (relative to the default set's peak), and the largest difference of
     eps_v (absolute).
     """
+    from h3d_fenicsx import point as drivers
     from h3d_fenicsx.law.h3d import H3DMaterial
     from h3d_fenicsx.law.parameters import default_parameters
-    from h3d_fenicsx.point import drivers
     from h3d_fenicsx.point.plane_strain import plane_strain_biaxial
 
     curves = {}

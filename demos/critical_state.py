@@ -48,10 +48,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from h3d_fenicsx.cli import check_writable_folder  # noqa: E402
 from h3d_fenicsx.law.parameters import H3DParameters  # noqa: E402
 from h3d_fenicsx.point import calibrate as cal  # noqa: E402
 from h3d_fenicsx.point import labdata  # noqa: E402
-from h3d_fenicsx.point.drivers import check_writable_folder  # noqa: E402
 
 #: The shipped file (a bare name: found in the installed package, also in the image).
 PARAMS = "karlsruhe-fine-sand.toml"
@@ -185,7 +185,7 @@ def criteria(drained: dict, undrained: dict) -> dict:
 
 def isotropic_check(params: H3DParameters, orientations: str) -> dict:
     """No sliding or buckling after isotropic compression (H3D-NOTES §5)."""
-    from h3d_fenicsx.point import drivers as dr
+    from h3d_fenicsx import point as dr
 
     mat = dr.make_h3d_material(params.with_overrides(orientations=orientations))
     res = dr.isotropic_compression(mat, 400e3, options=dr.DriverOptions(axisymmetric=True))

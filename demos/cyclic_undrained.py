@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from h3d_fenicsx.point import paths
-from h3d_fenicsx.point.drivers import DriverError, make_h3d_material
+from h3d_fenicsx.point.driver import DriverError
+from h3d_fenicsx.point.laboratory import make_h3d_material
 
 HERE = Path(__file__).resolve().parent
 

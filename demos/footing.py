@@ -52,8 +52,9 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from h3d_fenicsx.cli import check_writable_folder, parameters_from_cli
 from h3d_fenicsx.law import parameters as h3d_parameters
-from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
+from h3d_fenicsx.point.driver import DriverError
 
 #: The default run and the --quick one: cells across the half footing, orientation set,
 #: settlement step and final settlement (% of B).
@@ -320,7 +321,7 @@ def main(argv=None) -> int:
 
     from h3d_fenicsx.fem import footing
     from h3d_fenicsx.law.h3d import H3DMaterial
-    from h3d_fenicsx.point.drivers import isotropic_compression
+    from h3d_fenicsx.point.laboratory import isotropic_compression
 
     if comm.size > 1:
         # Destroying a parallel PETSc object is collective, and the cyclic garbage

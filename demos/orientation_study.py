@@ -48,9 +48,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from h3d_fenicsx import point as drivers  # noqa: E402
 from h3d_fenicsx.law.orientations import orientation_set  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
 
 REPORT = Path(__file__).resolve().parent / "report"
 P0 = 200e3          # confining pressure (Pa)

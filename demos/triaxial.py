@@ -50,11 +50,11 @@ from mpi4py import MPI
 
 # The finite element modules (DOLFINx, PETSc) are imported in main() once the options
 # have passed the checks: a bad input is refused without their start-up time.
-from h3d_fenicsx.fem.run_control import add_restart_arguments
+from h3d_fenicsx.cli import add_restart_arguments, check_writable_folder, parameters_from_cli
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.orientations import ALIASES
-from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
+from h3d_fenicsx.point.driver import DriverError
 
 HERE = Path(__file__).resolve().parent
 MESHES = HERE.parent / "meshes"
@@ -117,7 +117,7 @@ def build_material(args, log, preload: bool = True):
     if args.material == "elastic":
         return LinearElastic(args.young * 1e6, args.poisson), None
     from h3d_fenicsx.law.h3d import H3DMaterial
-    from h3d_fenicsx.point.drivers import isotropic_compression
+    from h3d_fenicsx.point.laboratory import isotropic_compression
 
     params = parameters_from_cli(args)
     material = H3DMaterial(params)

@@ -12,12 +12,10 @@ The package is layered:
 * :mod:`h3d_fenicsx.fem` -- the finite element side: external operator, SNES
   solve, specimens, meshes, output (needs DOLFINx, imported explicitly).
 
-The flat module names of earlier versions (``h3d_fenicsx.drivers``,
-``h3d_fenicsx.mesh``, ...) still import (:mod:`h3d_fenicsx._aliases`).
+The command-line helpers shared by ``h3d-point``, ``h3d-calibrate`` and the demos are
+in :mod:`h3d_fenicsx.cli`. The flat module names of earlier versions
+(``h3d_fenicsx.drivers``, ``h3d_fenicsx.mesh``, ...) still import for one release, as
+modules that warn (``DeprecationWarning``) and give the new module.
 """
-
-from h3d_fenicsx import _aliases
-
-_aliases.install()
 
 __version__ = "0.1.0"

@@ -1,7 +1,7 @@
 """The one load-step controller of the package: cut-back, growth and the event loop.
 
 The finite element solve (:class:`h3d_fenicsx.fem.solver.LoadStepper`) and the
-material-point drivers (:class:`h3d_fenicsx.point.drivers.PointDriver`) advance a
+material-point drivers (:class:`h3d_fenicsx.point.driver.PointDriver`) advance a
 load parameter ``t`` in the same way, so that the two can be compared step for
 step. They differ only in what one solve is, which they supply as a
 :class:`SteppedProblem`; everything else is here:

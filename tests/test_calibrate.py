@@ -226,11 +226,11 @@ def test_manifest_gives_type_and_e0_of_a_csv_file(tmp_path):
     oset = "axisym:8x8+sym"
     params = syn.true_parameters(oset)
     spec = cal.RunSpec("u", "undrained", 120e3, 0.0, 0.03, 0.0, 1e-3, 1e-3, 0.0, oset, True)
-    from h3d_fenicsx.point import drivers as dr
+    from h3d_fenicsx.point import driver, laboratory
 
-    mat = dr.make_h3d_material(params)
-    iso = dr.isotropic_compression(mat, spec.p0, spec.n_iso,
-                                   options=dr.DriverOptions(axisymmetric=True))
+    mat = laboratory.make_h3d_material(params)
+    iso = laboratory.isotropic_compression(mat, spec.p0, spec.n_iso,
+                                           options=driver.DriverOptions(axisymmetric=True))
     run = cal.simulate(dataclasses.replace(spec, e_lab=float(iso.e[-1])), params.to_dict())
     cur = cal.model_curve(run, "engineering")
     with (tmp_path / "und.csv").open("w") as f:

@@ -1,13 +1,14 @@
 """Bad input on the command lines: exit status 2, no traceback, the bad value named.
 
-Every command line of the package -- ``python -m h3d_fenicsx.drivers`` (the
-material-point drivers), ``python -m h3d_fenicsx.mesh`` (the specimen mesher) and
+Every command line of the package -- ``python -m h3d_fenicsx.point`` (``h3d-point``, the
+material-point tests), ``python -m h3d_fenicsx.fem.mesh`` (the specimen mesher) and
 ``demos/triaxial.py`` (the FE demo) -- must stop on a bad input with exit status 2,
 a last line of output that names the bad value, and no Python traceback, before any
 heavy work (material preload, mesh read, meshing). Each table below lists bad inputs
 (missing, unreadable, unwritable and malformed files; out-of-range, NaN and negative
 values; combinations the axisymmetric orientation sets cannot do) with the text the
-last line must contain.
+last line must contain. The old module names (``python -m h3d_fenicsx.drivers``,
+``h3d_fenicsx.point.drivers``, ``h3d_fenicsx.mesh``) must refuse the same way.
 
 The commands run in subprocesses (never under ``mpirun``: the module is skipped
 there), with this interpreter and its environment (so ``NUMBA_CACHE_DIR``, when set,
@@ -47,8 +48,11 @@ pytestmark = pytest.mark.skipif(_UNDER_MPI, reason="mpi: runs commands in subpro
 _ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 _PROC = Path("/proc/self").is_dir()  # /proc/forbidden can be neither created nor written
 
-DRIVERS = [sys.executable, "-m", "h3d_fenicsx.drivers"]
-MESHER = [sys.executable, "-m", "h3d_fenicsx.mesh"]
+DRIVERS = [sys.executable, "-m", "h3d_fenicsx.point"]
+MESHER = [sys.executable, "-m", "h3d_fenicsx.fem.mesh"]
+#: The deprecated module names of the two command lines (they still work for one release).
+OLD_DRIVERS = ("h3d_fenicsx.drivers", "h3d_fenicsx.point.drivers")
+OLD_MESHER = "h3d_fenicsx.mesh"
 DEMO = [sys.executable, str(REPO / "demos" / "triaxial.py"), "--quick"]
 #: Seconds per command: a bad input is refused in a few seconds (imports included).
 TIMEOUT = 120
@@ -242,13 +246,13 @@ def _with_out(case, args):
 @pytest.fixture(scope="module")
 def driver_results(files):
     table = _table([(c, _with_out(c, a), n) for c, a, n in DRIVER_CASES], files, DRIVERS)
-    table["new-module-name"] = (  # the new module name too
-        [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--p0", "-5", "--out",
-         str(files["tmp"] / "run-new-module-name"), "--no-png"], "p0 = -5.0 Pa")
+    for old in OLD_DRIVERS:  # the deprecated names too
+        table[old] = ([sys.executable, "-m", old, "drained", "--p0", "-5", "--out",
+                       str(files["tmp"] / f"run-{old}"), "--no-png"], "p0 = -5.0 Pa")
     return table, _results(table)
 
 
-@pytest.mark.parametrize("case", [c[0] for c in DRIVER_CASES] + ["new-module-name"])
+@pytest.mark.parametrize("case", [c[0] for c in DRIVER_CASES] + list(OLD_DRIVERS))
 def test_drivers_bad_input(case, driver_results, files):
     table, results = driver_results
     _check_refused(results[case], table[case][1])
@@ -258,11 +262,11 @@ def test_drivers_bad_input(case, driver_results, files):
 @pytest.mark.parametrize("case, args, named", DRIVER_MAIN_CASES,
                          ids=[c[0] for c in DRIVER_MAIN_CASES])
 def test_drivers_main_bad_input(case, args, named, files, capsys):
-    from h3d_fenicsx.point import drivers as dr
+    from h3d_fenicsx.point import cli
 
     ((argv, named),) = _table([(case, _with_out(case, args), named)], files, []).values()
     try:
-        status = dr.main(argv)
+        status = cli.main(argv)
     except SystemExit as exc:  # argparse
         status = exc.code
     captured = capsys.readouterr()
@@ -298,13 +302,12 @@ if not _ROOT:
 @pytest.fixture(scope="module")
 def mesh_results(files):
     table = _table(MESH_CASES, files, MESHER)
-    table["new-module-name"] = ([sys.executable, "-m", "h3d_fenicsx.fem.mesh",
-                                 str(files["tmp"] / "m.msh"), "--diameter", "-1"],
-                                "diameter = -1.0")
+    table[OLD_MESHER] = ([sys.executable, "-m", OLD_MESHER, str(files["tmp"] / "m.msh"),
+                          "--diameter", "-1"], "diameter = -1.0")  # the deprecated name too
     return table, _results(table)
 
 
-@pytest.mark.parametrize("case", [c[0] for c in MESH_CASES] + ["new-module-name"])
+@pytest.mark.parametrize("case", [c[0] for c in MESH_CASES] + [OLD_MESHER])
 def test_mesh_bad_input(case, mesh_results, files):
     table, results = mesh_results
     _check_refused(results[case], table[case][1])
@@ -397,30 +400,31 @@ def test_cli_axisym_set_runs_the_axisymmetric_path(tmp_path):
     grow with the buckled fraction (about 7 % at 1 %), hence the short run.
     """
     from h3d_fenicsx.law.parameters import default_parameters
-    from h3d_fenicsx.point import drivers as dr
+    from h3d_fenicsx.point import driver, laboratory
 
     out = tmp_path / "axisym"
     result = _run([*DRIVERS, "drained", "--orientations", "axisym:16x16", "--p0", str(P0),
                    "--eps-max", str(EPS_MAX), "--d-eps", str(D_EPS), "--out", str(out),
                    "--no-png"])
     assert result.returncode == 0, result.stdout + result.stderr
-    cli = dr.read_csv(out.with_suffix(".csv"))
+    from_cli = driver.read_csv(out.with_suffix(".csv"))
 
     params = default_parameters()
-    axi = dr.make_h3d_material(params.with_overrides(orientations="axisym:16x16"))
-    py = dr.isotropic_then_drained(axi, P0, EPS_MAX, D_EPS, axis="x1", n_iso=20,
-                                   options=dr.DriverOptions(axisymmetric=True))
+    axi = laboratory.make_h3d_material(params.with_overrides(orientations="axisym:16x16"))
+    py = laboratory.isotropic_then_drained(axi, P0, EPS_MAX, D_EPS, axis="x1", n_iso=20,
+                                           options=driver.DriverOptions(axisymmetric=True))
     py.to_csv(tmp_path / "py.csv")
-    ref = dr.read_csv(tmp_path / "py.csv")
-    assert list(cli) == list(ref)
+    ref = driver.read_csv(tmp_path / "py.csv")
+    assert list(from_cli) == list(ref)
     for col in ref:
-        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+        np.testing.assert_array_equal(from_cli[col], ref[col], err_msg=col)
     # the axisymmetric path: equal lateral strains, no shear strain
     np.testing.assert_array_equal(py.strain[:, 1], py.strain[:, 2])
     assert not np.any(py.strain[:, 3:])
 
-    full = dr.make_h3d_material(params.with_overrides(orientations="turned:16x16x16+sym"))
-    fr = dr.isotropic_then_drained(full, P0, EPS_MAX, D_EPS, axis="x1", n_iso=20)
+    full = laboratory.make_h3d_material(
+        params.with_overrides(orientations="turned:16x16x16+sym"))
+    fr = laboratory.isotropic_then_drained(full, P0, EPS_MAX, D_EPS, axis="x1", n_iso=20)
     assert py.preload.e[-1] == pytest.approx(fr.preload.e[-1], rel=1e-12)
     np.testing.assert_allclose(py.preload.end_strain[:3], fr.preload.end_strain[:3],
                                rtol=1e-10)

@@ -1,4 +1,4 @@
-"""Tests of the material-point drivers (h3d_fenicsx.point.drivers).
+"""Tests of the material-point driver, the laboratory tests and the h3d-point command line.
 
 Linear elasticity gives exact answers for every test; small toy laws check the
 cut-and-retry logic and the event loop; the 3D-H tests run when the kernel
@@ -15,7 +15,8 @@ import pytest
 
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.material import Material
-from h3d_fenicsx.point import drivers as dr
+from h3d_fenicsx.point import cli, driver
+from h3d_fenicsx.point import laboratory as lab
 
 E, NU = 80e6, 0.3
 K = E / (3 * (1 - 2 * NU))
@@ -28,9 +29,9 @@ def elastic():
     return LinearElastic(E, NU)
 
 
-def lateral_error(res: dr.PointResults, confining: float) -> float:
+def lateral_error(res: driver.PointResults, confining: float) -> float:
     """Largest relative error of the two lateral stresses over all records."""
-    a = dr.AXES[res.axis]
+    a = driver.AXES[res.axis]
     lat = [i for i in range(3) if i != a]
     return float(np.max(np.abs(res.stress[:, lat] - confining)) / confining)
 
@@ -39,7 +40,7 @@ def lateral_error(res: dr.PointResults, confining: float) -> float:
 
 
 def test_isotropic_compression_gives_p_over_K(elastic):
-    res = dr.isotropic_compression(elastic, P0, n_steps=5)
+    res = lab.isotropic_compression(elastic, P0, n_steps=5)
     assert res.p[-1] == pytest.approx(P0, rel=1e-12)
     np.testing.assert_allclose(res.eps_v, res.p / K, rtol=1e-10, atol=1e-18)
     np.testing.assert_allclose(res.q, 0.0, atol=1e-6)
@@ -48,7 +49,7 @@ def test_isotropic_compression_gives_p_over_K(elastic):
 
 @pytest.mark.parametrize("axis", ["x1", "x2", "x3"])
 def test_drained_triaxial_exact(elastic, axis):
-    res = dr.isotropic_then_drained(elastic, P0, eps_a_max=0.004, d_eps=2e-4, axis=axis)
+    res = lab.isotropic_then_drained(elastic, P0, eps_a_max=0.004, d_eps=2e-4, axis=axis)
     assert res.n_steps == 20
     np.testing.assert_allclose(res.q[1:], E * res.eps_a[1:], rtol=1e-9)
     np.testing.assert_allclose(res.eps_v[1:], (1 - 2 * NU) * res.eps_a[1:], rtol=1e-9)
@@ -59,7 +60,7 @@ def test_drained_triaxial_exact(elastic, axis):
 
 
 def test_axis_choice_permutes_the_answer(elastic):
-    runs = {ax: dr.isotropic_then_drained(elastic, P0, 0.002, 2e-4, axis=ax)
+    runs = {ax: lab.isotropic_then_drained(elastic, P0, 0.002, 2e-4, axis=ax)
             for ax in ("x1", "x2", "x3")}
     for ax, perm in (("x2", [1, 0, 2]), ("x3", [2, 1, 0])):
         np.testing.assert_allclose(runs[ax].strain[:, :3], runs["x1"].strain[:, perm],
@@ -70,16 +71,16 @@ def test_axis_choice_permutes_the_answer(elastic):
 
 
 def test_undrained_keeps_volume_and_gives_3G(elastic):
-    iso = dr.isotropic_compression(elastic, P0, 4)
-    res = dr.undrained_triaxial(elastic, iso.state, 0.003, 1e-4, axis="x2",
-                                strain=iso.end_strain)
+    iso = lab.isotropic_compression(elastic, P0, 4)
+    res = lab.undrained_triaxial(elastic, iso.state, 0.003, 1e-4, axis="x2",
+                                 strain=iso.end_strain)
     np.testing.assert_allclose(res.eps_v, 0.0, atol=1e-15)
     np.testing.assert_allclose(res.q[1:], 3 * G * res.eps_a[1:], rtol=1e-9)
     np.testing.assert_allclose(res.p, P0, rtol=1e-9)
 
 
 def test_oedometric_ratio(elastic):
-    res = dr.oedometric_compression(elastic, None, 0.002, 1e-4, axis="x3")
+    res = lab.oedometric_compression(elastic, None, 0.002, 1e-4, axis="x3")
     np.testing.assert_allclose(res.strain[:, :2], 0.0, atol=1e-18)
     ratio = res.stress[1:, 0] / res.stress[1:, 2]
     np.testing.assert_allclose(ratio, NU / (1 - NU), rtol=1e-10)
@@ -87,18 +88,18 @@ def test_oedometric_ratio(elastic):
 
 
 def test_mixed_path_reproduces_drained(elastic):
-    iso = dr.isotropic_compression(elastic, P0, 4)
-    seg = dr.PathSegment("essess", [2e-4, P0, P0, 0.0, 0.0, 0.0], n_steps=10)
-    mixed = dr.mixed_path(elastic, iso.state, [seg], strain=iso.end_strain)
-    drained = dr.drained_triaxial(elastic, iso.state, 2e-3, 2e-4, strain=iso.end_strain)
+    iso = lab.isotropic_compression(elastic, P0, 4)
+    seg = lab.PathSegment("essess", [2e-4, P0, P0, 0.0, 0.0, 0.0], n_steps=10)
+    mixed = lab.mixed_path(elastic, iso.state, [seg], strain=iso.end_strain)
+    drained = lab.drained_triaxial(elastic, iso.state, 2e-3, 2e-4, strain=iso.end_strain)
     np.testing.assert_allclose(mixed.q, drained.q, rtol=1e-10, atol=1e-6)
     np.testing.assert_allclose(mixed.eps_v, drained.eps_v, rtol=1e-10, atol=1e-18)
 
 
 def test_mixed_path_shear(elastic):
     # Simple shear stress path: tau_xy to 10 kPa, all normal strains fixed at zero.
-    seg = dr.PathSegment("eeeees", [0, 0, 0, 0, 0, 10e3], n_steps=5)
-    res = dr.mixed_path(elastic, None, [seg])
+    seg = lab.PathSegment("eeeees", [0, 0, 0, 0, 0, 10e3], n_steps=5)
+    res = lab.mixed_path(elastic, None, [seg])
     assert res.stress[-1, 5] == pytest.approx(10e3, rel=1e-10)
     assert res.strain[-1, 5] == pytest.approx(10e3 / (2 * G), rel=1e-10)  # tensor shear
 
@@ -108,22 +109,22 @@ def test_mixed_path_shear(elastic):
 
 def test_cli_gives_the_python_numbers(elastic, tmp_path):
     out = tmp_path / "cli"
-    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "elastic",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point", "drained", "--material", "elastic",
            "--young", str(E), "--poisson", str(NU), "--p0", str(P0), "--n-iso", "20",
            "--eps-max", "0.003", "--d-eps", "1e-4", "--axis", "x3", "--out", str(out),
            "--no-png"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
-    cli = dr.read_csv(out.with_suffix(".csv"))
-    py = dr.isotropic_then_drained(elastic, P0, 0.003, 1e-4, axis="x3", n_iso=20)
+    from_cli = driver.read_csv(out.with_suffix(".csv"))
+    py = lab.isotropic_then_drained(elastic, P0, 0.003, 1e-4, axis="x3", n_iso=20)
     py.to_csv(tmp_path / "py.csv")
-    ref = dr.read_csv(tmp_path / "py.csv")
-    assert list(cli) == list(ref)
+    ref = driver.read_csv(tmp_path / "py.csv")
+    assert list(from_cli) == list(ref)
     for col in ref:
-        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+        np.testing.assert_array_equal(from_cli[col], ref[col], err_msg=col)
 
 
 def test_cli_bad_input_names_the_value(tmp_path):
-    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "elastic",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point", "drained", "--material", "elastic",
            "--p0", "-5", "--out", str(tmp_path / "x"), "--no-png"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 2
@@ -138,10 +139,10 @@ def test_cli_without_matplotlib_asks_for_it_or_no_png(tmp_path, monkeypatch, cap
                         lambda name, *a: None if name == "matplotlib" else real(name, *a))
     args = ["oedometric", "--material", "elastic", "--eps-max", "0.001", "--d-eps", "1e-4",
             "--out", str(tmp_path / "oed")]
-    assert dr.main(args) == 2
+    assert cli.main(args) == 2
     assert "--no-png" in capsys.readouterr().err.splitlines()[-1]
     assert not (tmp_path / "oed.csv").exists()  # refused before the run
-    assert dr.main([*args, "--no-png"]) == 0
+    assert cli.main([*args, "--no-png"]) == 0
 
 
 def test_cli_writes_png(tmp_path):
@@ -149,8 +150,8 @@ def test_cli_writes_png(tmp_path):
 
     require("matplotlib")
     out = tmp_path / "oed"
-    assert dr.main(["oedometric", "--material", "elastic", "--eps-max", "0.001",
-                    "--d-eps", "1e-4", "--out", str(out)]) == 0
+    assert cli.main(["oedometric", "--material", "elastic", "--eps-max", "0.001",
+                     "--d-eps", "1e-4", "--out", str(out)]) == 0
     assert out.with_suffix(".png").stat().st_size > 1000
 
 
@@ -160,19 +161,19 @@ def test_cli_writes_png(tmp_path):
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda m: dr.isotropic_compression(m, 0.0), "p0 = 0.0"),
-        (lambda m: dr.isotropic_compression(m, -1e3), "p0 = -1000.0"),
-        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, -1e-4), "d_eps = -0.0001"),
-        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, 0.0), "d_eps = 0.0"),
-        (lambda m: dr.isotropic_then_drained(m, 1e5, 0.01, 1e-4, axis="z"), "axis = 'z'"),
-        (lambda m: dr.drained_triaxial(m, None, 0.01, 3e-3, confining=1e5), "whole number"),
-        (lambda m: dr.drained_triaxial(m, None, 0.01, 1e-3, confining=-1.0), "confining = -1.0"),
-        (lambda m: dr.isotropic_compression(m, 1e5, n_steps=0), "n_steps = 0"),
-        (lambda m: dr.PathSegment("esx", [0] * 6), "control = 'esx'"),
+        (lambda m: lab.isotropic_compression(m, 0.0), "p0 = 0.0"),
+        (lambda m: lab.isotropic_compression(m, -1e3), "p0 = -1000.0"),
+        (lambda m: lab.isotropic_then_drained(m, 1e5, 0.01, -1e-4), "d_eps = -0.0001"),
+        (lambda m: lab.isotropic_then_drained(m, 1e5, 0.01, 0.0), "d_eps = 0.0"),
+        (lambda m: lab.isotropic_then_drained(m, 1e5, 0.01, 1e-4, axis="z"), "axis = 'z'"),
+        (lambda m: lab.drained_triaxial(m, None, 0.01, 3e-3, confining=1e5), "whole number"),
+        (lambda m: lab.drained_triaxial(m, None, 0.01, 1e-3, confining=-1.0), "confining = -1.0"),
+        (lambda m: lab.isotropic_compression(m, 1e5, n_steps=0), "n_steps = 0"),
+        (lambda m: lab.PathSegment("esx", [0] * 6), "control = 'esx'"),
     ],
 )
 def test_bad_inputs_raise_naming_the_value(elastic, call, message):
-    with pytest.raises(dr.DriverError, match=message.replace("(", r"\(")):
+    with pytest.raises(driver.DriverError, match=message.replace("(", r"\(")):
         call(elastic)
 
 
@@ -201,8 +202,8 @@ class NaNAbove(LinearElastic):
 
 def test_failed_step_is_cut_and_never_committed():
     mat = NaNAbove(limit=3e-4)
-    iso = dr.isotropic_compression(LinearElastic(E, NU), P0, 4)
-    res = dr.drained_triaxial(mat, iso.state, 0.004, 1e-3, strain=iso.end_strain)
+    iso = lab.isotropic_compression(LinearElastic(E, NU), P0, 4)
+    res = lab.drained_triaxial(mat, iso.state, 0.004, 1e-3, strain=iso.end_strain)
     assert np.all(res.cuts[1:] >= 2)  # 1e-3 -> 5e-4 -> 2.5e-4 accepted
     assert all(np.all(np.isfinite(s)) for s in mat.started_from)
     assert np.all(np.isfinite(res.stress))
@@ -213,11 +214,11 @@ def test_failed_step_is_cut_and_never_committed():
 
 def test_minimum_increment_raises_and_keeps_the_state():
     mat = NaNAbove(limit=1e-12)
-    iso = dr.isotropic_compression(LinearElastic(E, NU), P0, 4)
-    drv = dr.PointDriver(mat, iso.state, dr.DriverOptions(max_cuts=5))
+    iso = lab.isotropic_compression(LinearElastic(E, NU), P0, 4)
+    drv = driver.PointDriver(mat, iso.state, driver.DriverOptions(max_cuts=5))
     before = drv.state.copy()
-    ctrl = dr.component_control([-1e-3, None, None, 0, 0, 0], [0, -P0, -P0, 0, 0, 0])
-    with pytest.raises(dr.ConvergenceError, match="smallest increment"):
+    ctrl = driver.component_control([-1e-3, None, None, 0, 0, 0], [0, -P0, -P0, 0, 0, 0])
+    with pytest.raises(driver.ConvergenceError, match="smallest increment"):
         drv.step(ctrl)
     np.testing.assert_array_equal(drv.state, before)
     np.testing.assert_array_equal(drv.strain, np.zeros(6))
@@ -276,8 +277,8 @@ class OneEvent(Material):
 
 def test_event_loop_commits_and_reequilibrates():
     mat = OneEvent(at=2.05e-3 + 1e-3)  # isotropic strain ~1e-3, then 2.05e-3 axial
-    iso = dr.isotropic_compression(mat, P0, 4)
-    res = dr.drained_triaxial(mat, iso.state, 0.004, 1e-4, strain=iso.end_strain)
+    iso = lab.isotropic_compression(mat, P0, 4)
+    res = lab.drained_triaxial(mat, iso.state, 0.004, 1e-4, strain=iso.end_strain)
     step = int(np.argmax(res.events))
     assert res.events.sum() == 1 and res.event_rounds[step] == 1
     assert mat.n_commit_calls == 1
@@ -293,12 +294,12 @@ def test_event_loop_commits_and_reequilibrates():
 def _event_test(rest_predictor=True):
     """The event of :class:`OneEvent` in the first axial step (whose Newton starts from
     zero, so that the step has a Jacobian to predict the re-equilibration with)."""
-    opt = dr.DriverOptions(rest_predictor=rest_predictor)
+    opt = driver.DriverOptions(rest_predictor=rest_predictor)
     mat = OneEvent(at=np.inf)
-    iso = dr.isotropic_compression(mat, P0, 4, options=opt)
+    iso = lab.isotropic_compression(mat, P0, 4, options=opt)
     mat.at = -iso.end_strain[0] + 0.5e-4
-    return dr.drained_triaxial(mat, iso.state, 0.0005, 1e-4, strain=iso.end_strain,
-                               options=opt)
+    return lab.drained_triaxial(mat, iso.state, 0.0005, 1e-4, strain=iso.end_strain,
+                                options=opt)
 
 
 def test_reequilibration_from_the_prediction_of_the_last_jacobian(monkeypatch):
@@ -307,13 +308,13 @@ def test_reequilibration_from_the_prediction_of_the_last_jacobian(monkeypatch):
     answer as a start from zero, to the Newton tolerance, with the same events."""
     plain = _event_test(rest_predictor=False)
     starts = []
-    original = dr.PointDriver._rest_start
+    original = driver.PointDriver._rest_start
 
     def spy(self, fraction):
         starts.append(original(self, fraction))
         return starts[-1]
 
-    monkeypatch.setattr(dr.PointDriver, "_rest_start", spy)
+    monkeypatch.setattr(driver.PointDriver, "_rest_start", spy)
     predicted = _event_test()
     assert len(starts) == 1 and starts[0] is not None and np.abs(starts[0]).max() > 0
     assert plain.events[1] == predicted.events.sum() == 1
@@ -334,7 +335,7 @@ def test_failed_predicted_reequilibration_is_repeated_from_zero(monkeypatch):
         starts.append(fraction)
         return np.full(self._rest.n_unknowns, 1.0)  # far beyond max_strain_increment
 
-    monkeypatch.setattr(dr.PointDriver, "_rest_start", runaway)
+    monkeypatch.setattr(driver.PointDriver, "_rest_start", runaway)
     failed_start = _event_test()
     assert starts == [1.0]  # one re-equilibration, its whole out-of-balance at once
     assert failed_start.cuts.sum() == 0
@@ -348,8 +349,8 @@ def test_failed_predicted_reequilibration_is_repeated_from_zero(monkeypatch):
 
 @pytest.mark.parametrize("axis", ["x1", "x3"])
 def test_h3d_drained_holds_lateral_stress(axis):
-    mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, 200e3, 0.03, 1e-4, axis=axis)
+    mat = lab.make_h3d_material()
+    res = lab.isotropic_then_drained(mat, 200e3, 0.03, 1e-4, axis=axis)
     assert lateral_error(res, 200e3) < 1e-6
     assert np.all(np.isfinite(res.q))
     assert res.events.sum() > 0  # the event loop was exercised (buckling before 3 %)
@@ -360,7 +361,7 @@ def test_h3d_drained_holds_lateral_stress(axis):
 
 def test_h3d_invariants_along_a_drained_path():
     """Compatibility (eq. 8) and Coulomb at every committed step (read via meso_state)."""
-    mat = dr.make_h3d_material()
+    mat = lab.make_h3d_material()
     kn, tan_phi, two_r = mat.params.kn, mat.params.tan_phi_g, 2 * mat.params.r_g
     worst = {"compat": 0.0, "coulomb": 0.0, "pending": 0}
 
@@ -380,8 +381,8 @@ def test_h3d_invariants_along_a_drained_path():
             assert np.all(ms[n1][0][~alive] == 0.0) and np.all(ms[t1][0][~alive] == 0.0)
         worst["pending"] = max(worst["pending"], int(mat.pending_events(drv.state)[0]))
 
-    opt = dr.DriverOptions(on_step=check)
-    dr.isotropic_then_drained(mat, 200e3, 0.06, 2e-4, axis="x1", options=opt)
+    opt = driver.DriverOptions(on_step=check)
+    lab.isotropic_then_drained(mat, 200e3, 0.06, 2e-4, axis="x1", options=opt)
     assert worst["compat"] < 1e-12
     assert worst["coulomb"] < 1e-12
     assert worst["pending"] == 0  # every committed step leaves no uncommitted event
@@ -398,8 +399,8 @@ def test_h3d_one_implicit_substep_is_converged():
 
     par = default_parameters().with_overrides(orientations="turned:24x24x24+sym")
     for axis in ("x1", "x3"):
-        runs = [dr.isotropic_then_drained(dr.make_h3d_material(par), 200e3, 0.08, 2e-4,
-                                          axis=axis, options=dr.DriverOptions(n_substeps=n))
+        runs = [lab.isotropic_then_drained(lab.make_h3d_material(par), 200e3, 0.08, 2e-4,
+                                           axis=axis, options=driver.DriverOptions(n_substeps=n))
                 for n in (1, 5)]
         assert runs[0].events.sum() > 1000  # most meso-structures buckled on the way
         diff = np.max(np.abs(runs[0].q - runs[1].q)) / runs[1].q.max()
@@ -419,9 +420,9 @@ def _q_over_p_window(res, lo=0.24, hi=0.25):
 
 @pytest.mark.slow
 def test_h3d_calibrated_defaults_peak_at_200kPa():
-    mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, 200e3, 0.08, CAL_D_EPS, axis="x1",
-                                    options=dr.DriverOptions(n_substeps=CAL_NSUB))
+    mat = lab.make_h3d_material()
+    res = lab.isotropic_then_drained(mat, 200e3, 0.08, CAL_D_EPS, axis="x1",
+                                     options=driver.DriverOptions(n_substeps=CAL_NSUB))
     eps_peak = res.eps_a[int(np.argmax(res.q))]
     assert 0.04 <= eps_peak <= 0.06, eps_peak
 
@@ -429,28 +430,28 @@ def test_h3d_calibrated_defaults_peak_at_200kPa():
 @pytest.mark.slow
 @pytest.mark.parametrize("p0", [100e3, 200e3, 400e3])
 def test_h3d_calibrated_defaults_large_strain_ratio(p0):
-    mat = dr.make_h3d_material()
-    res = dr.isotropic_then_drained(mat, p0, 0.25, CAL_D_EPS, axis="x1",
-                                    options=dr.DriverOptions(n_substeps=CAL_NSUB))
+    mat = lab.make_h3d_material()
+    res = lab.isotropic_then_drained(mat, p0, 0.25, CAL_D_EPS, axis="x1",
+                                     options=driver.DriverOptions(n_substeps=CAL_NSUB))
     assert abs(_q_over_p_window(res) - 1.25) <= 0.08, _q_over_p_window(res)
 
 
 def test_h3d_cli_gives_the_python_numbers(tmp_path):
     out = tmp_path / "h3d"
-    cmd = [sys.executable, "-m", "h3d_fenicsx.point.drivers", "drained", "--material", "h3d",
+    cmd = [sys.executable, "-m", "h3d_fenicsx.point", "drained", "--material", "h3d",
            "--p0", "150e3", "--eps-max", "0.004", "--d-eps", "2e-4", "--axis", "x2",
            "--orientations", "turned:8x8x8+sym", "--out", str(out), "--no-png"]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
-    cli = dr.read_csv(out.with_suffix(".csv"))
+    from_cli = driver.read_csv(out.with_suffix(".csv"))
     from h3d_fenicsx.law.parameters import default_parameters
 
-    mat = dr.make_h3d_material(default_parameters().with_overrides(
+    mat = lab.make_h3d_material(default_parameters().with_overrides(
         orientations="turned:8x8x8+sym"))
-    py = dr.isotropic_then_drained(mat, 150e3, 0.004, 2e-4, axis="x2")
+    py = lab.isotropic_then_drained(mat, 150e3, 0.004, 2e-4, axis="x2")
     py.to_csv(tmp_path / "py.csv")
-    ref = dr.read_csv(tmp_path / "py.csv")
+    ref = driver.read_csv(tmp_path / "py.csv")
     for col in ref:
-        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+        np.testing.assert_array_equal(from_cli[col], ref[col], err_msg=col)
 
 
 @pytest.mark.slow
@@ -475,8 +476,8 @@ def test_h3d_fe_demo_fidelity_within_2_percent_of_the_fine_reference():
     from h3d_fenicsx.law.parameters import default_parameters
 
     fine = default_parameters().with_overrides(orientations="turned:48x48x48+sym")
-    ref = dr.isotropic_then_drained(dr.make_h3d_material(fine), 200e3, 0.25, 1e-4, axis="x3")
-    res = dr.isotropic_then_drained(dr.make_h3d_material(), 200e3, 0.25, d_eps, axis="x3")
+    ref = lab.isotropic_then_drained(lab.make_h3d_material(fine), 200e3, 0.25, 1e-4, axis="x3")
+    res = lab.isotropic_then_drained(lab.make_h3d_material(), 200e3, 0.25, d_eps, axis="x3")
     assert res.eps_a[-1] == pytest.approx(0.25)
     peak = ref.q.max()
     err = np.max(np.abs(res.q - np.interp(res.eps_a, ref.eps_a, ref.q))) / peak

@@ -15,7 +15,7 @@ from mpi4py import MPI  # noqa: E402
 from h3d_fenicsx.fem.biaxial import BiaxialSettings, run_biaxial  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 from h3d_fenicsx.point.plane_strain import presheared_state  # noqa: E402
 
 P0 = 200e3
@@ -29,7 +29,7 @@ def _material():
 @pytest.fixture(scope="module")
 def states():
     m = _material()
-    iso = drivers.isotropic_compression(m, P0, 20, axis="x2")
+    iso = laboratory.isotropic_compression(m, P0, 20, axis="x2")
     return iso.state, presheared_state(m, iso.state, P0, 1e-3, strain=iso.end_strain)
 
 

@@ -21,7 +21,7 @@ from h3d_fenicsx.fem import checkpoint as ckpt  # noqa: E402
 from h3d_fenicsx.fem.triaxial import RunInterrupted, TriaxialSettings, run_triaxial  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point.drivers import isotropic_compression  # noqa: E402
+from h3d_fenicsx.point.laboratory import isotropic_compression  # noqa: E402
 
 P0 = 200e3
 ORIENTATIONS = "turned:12x12x12+sym"

@@ -23,7 +23,7 @@ from h3d_fenicsx.fem.footing import (  # noqa: E402
 from h3d_fenicsx.law.elastic import LinearElastic  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 E, NU, Q0 = 50e6, 0.3, 100e3
 
@@ -42,7 +42,7 @@ def _material():
 
 @pytest.fixture(scope="module")
 def iso_state():
-    return drivers.isotropic_compression(_material(), Q0, 20, axis="x2").state
+    return laboratory.isotropic_compression(_material(), Q0, 20, axis="x2").state
 
 
 @pytest.mark.parametrize("D", [0.0, 100.0], ids=["plain", "second_gradient"])

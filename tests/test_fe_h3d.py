@@ -18,7 +18,7 @@ from h3d_fenicsx.fem.solver import LoadStepper  # noqa: E402
 from h3d_fenicsx.fem.triaxial import TriaxialSettings, TriaxialSpecimen, run_triaxial  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 P0 = 200e3
 #: A set fine enough to keep a load-carrying core to 10 % and cheap enough for tests.
@@ -43,7 +43,7 @@ def _settings(mesh, out, **kw):
 @pytest.fixture(scope="module")
 def material_point():
     """Isotropic compression, then drained triaxial along x3, at one point."""
-    return drivers.isotropic_then_drained(_material(), P0, 0.10, 1e-3, axis="x3", n_iso=20)
+    return laboratory.isotropic_then_drained(_material(), P0, 0.10, 1e-3, axis="x3", n_iso=20)
 
 
 def test_homogeneous_specimen_equals_material_point(comm, small_mesh, shared_tmp, material_point):

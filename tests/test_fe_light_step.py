@@ -19,7 +19,7 @@ from h3d_fenicsx.fem.triaxial import TriaxialSettings, TriaxialSpecimen, run_tri
 from h3d_fenicsx.law.elastic import LinearElastic  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 P0 = 200e3
 #: History columns that count (iterations, events): equal under any rounding.
@@ -42,7 +42,7 @@ def _settings(mesh_path, out, **kw):
 
 @pytest.fixture(scope="module")
 def preload():
-    return drivers.isotropic_compression(_material(), P0, n_steps=20).state
+    return laboratory.isotropic_compression(_material(), P0, n_steps=20).state
 
 
 def _elastic_operator():

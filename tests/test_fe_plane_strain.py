@@ -12,7 +12,7 @@ from h3d_fenicsx.fem.biaxial import BiaxialSettings, BiaxialSpecimen, run_biaxia
 from h3d_fenicsx.law.elastic import LinearElastic  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 from h3d_fenicsx.point.plane_strain import plane_strain_biaxial  # noqa: E402
 
 P0 = 200e3
@@ -31,7 +31,7 @@ def _material():
 def material_point():
     """Isotropic compression to p0, then plane-strain biaxial compression along x2."""
     m = _material()
-    iso = drivers.isotropic_compression(m, P0, 20, axis="x2")
+    iso = laboratory.isotropic_compression(m, P0, 20, axis="x2")
     res = plane_strain_biaxial(m, iso.state, 0.02, 1e-3, P0, strain=iso.end_strain)
     res.iso_state = iso.state
     return res

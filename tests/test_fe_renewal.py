@@ -16,7 +16,7 @@ from mpi4py import MPI  # noqa: E402
 from h3d_fenicsx.fem.triaxial import TriaxialSettings, run_triaxial  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import H3DParameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 P0 = 100e3
 R_G = 3.0e-4
@@ -37,8 +37,8 @@ def _settings(mesh, out, **kw):
 
 @pytest.fixture(scope="module")
 def material_point():
-    return drivers.isotropic_then_drained(H3DMaterial(PARAMS), P0, EPS, 1e-3, axis="x3",
-                                          n_iso=20)
+    return laboratory.isotropic_then_drained(H3DMaterial(PARAMS), P0, EPS, 1e-3, axis="x3",
+                                             n_iso=20)
 
 
 def test_homogeneous_specimen_with_renewal_equals_material_point(comm, small_mesh, shared_tmp,

@@ -25,7 +25,7 @@ from h3d_fenicsx.fem.operator import MaterialOperator  # noqa: E402
 from h3d_fenicsx.fem.solver import StepSolver  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 P0 = 200e3
 ORIENTATIONS = "turned:8x8x8+sym"
@@ -35,7 +35,7 @@ ORIENTATIONS = "turned:8x8x8+sym"
 def preloaded():
     """A 3D-H material and its state after isotropic compression to p0."""
     m = H3DMaterial(default_parameters().with_overrides(orientations=ORIENTATIONS, substeps=1))
-    return m, drivers.isotropic_compression(m, P0, 20).state
+    return m, laboratory.isotropic_compression(m, P0, 20).state
 
 
 def _affine_problem(mesh, material, state, G, law):

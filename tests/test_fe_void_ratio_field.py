@@ -13,7 +13,7 @@ from h3d_fenicsx.fem.initial_state import field_values, preloaded_states  # noqa
 from h3d_fenicsx.fem.void_ratio_field import Disc, GaussianRandomField, Uniform  # noqa: E402
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory  # noqa: E402
 
 P0 = 200e3
 
@@ -62,7 +62,7 @@ def test_uniform_field_gives_the_homogeneous_preload_bit_for_bit(comm):
     spec = _specimen(comm, nx=2)
     mat = spec.material
     states = preloaded_states(spec.operator, Uniform(mat.params.e0), P0)
-    iso = drivers.isotropic_compression(mat, P0, 20, axis="x2").state
+    iso = laboratory.isotropic_compression(mat, P0, 20, axis="x2").state
     np.testing.assert_array_equal(states, np.repeat(iso, len(states), axis=0))
 
 

@@ -9,8 +9,7 @@ from h3d_fenicsx.law import kernel as kernel_layout
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.parameters import default_parameters
-from h3d_fenicsx.point import drivers as dr
-from h3d_fenicsx.point import paths
+from h3d_fenicsx.point import cli, driver, laboratory, paths
 
 E, NU = 100e6, 0.25
 K, G = E / (3 * (1 - 2 * NU)), E / (2 * (1 + NU))
@@ -76,7 +75,7 @@ def test_h3d_buckled_meso_structures_stay_buckled_through_cycles():
         st = driver.state[0, lay.NX:].reshape(-1, lay.NF)[:, lay.ST].astype(np.int64)
         buckled.append((st & 3) != 0)
 
-    opt = dr.DriverOptions(on_step=keep)
+    opt = driver.DriverOptions(on_step=keep)
     stages = [paths.Stage("isotropic", p=P0)] + paths.cyclic_stages(
         3, q_max=500e3, q_min=50e3, d_eps=2e-4)
     res = paths.run_programme(mat, stages, options=opt)
@@ -88,8 +87,8 @@ def test_h3d_buckled_meso_structures_stay_buckled_through_cycles():
 
 def test_first_undrained_branch_of_cyclic_equals_undrained():
     mat = _h3d()
-    iso = dr.isotropic_compression(mat, P0, 20)
-    und = dr.undrained_triaxial(mat, iso.state, 0.01, 1e-4, strain=iso.end_strain)
+    iso = laboratory.isotropic_compression(mat, P0, 20)
+    und = laboratory.undrained_triaxial(mat, iso.state, 0.01, 1e-4, strain=iso.end_strain)
     cyc = paths.run_programme(mat, paths.cyclic_stages(1, drained=False, eps_max=0.01,
                                                        eps_min=0.0, d_eps=1e-4),
                               state=iso.state, strain=iso.end_strain)
@@ -125,33 +124,33 @@ def test_programme_file(tmp_path):
 def test_bad_programme_files_name_the_value(tmp_path, text, message):
     f = tmp_path / "bad.toml"
     f.write_text(text)
-    with pytest.raises(dr.DriverError, match=message):
+    with pytest.raises(driver.DriverError, match=message):
         paths.load_programme(f)
 
 
 def test_unreachable_target_is_an_error_naming_it():
     stages = [paths.Stage("isotropic", p=P0), paths.Stage("drained", q=5e6, d_eps=1e-3)]
-    with pytest.raises(dr.DriverError, match="q = 5000000.0 Pa is not reached"):
+    with pytest.raises(driver.DriverError, match="q = 5000000.0 Pa is not reached"):
         paths.run_programme(_h3d(), stages)
 
 
 def test_cli_cyclic_and_path_give_the_python_numbers(tmp_path):
     common = ["--material", "elastic", "--young", str(E), "--poisson", str(NU), "--p0",
               str(P0), "--n-iso", "4", "--d-eps", "2e-4", "--no-png"]
-    assert dr.main(["cyclic", "--q-max", "150e3", "--q-min=-50e3", "--cycles", "2",
-                    *common, "--out", str(tmp_path / "cyc")]) == 0
-    cli = dr.read_csv(tmp_path / "cyc.csv")
+    assert cli.main(["cyclic", "--q-max", "150e3", "--q-min=-50e3", "--cycles", "2",
+                     *common, "--out", str(tmp_path / "cyc")]) == 0
+    out = driver.read_csv(tmp_path / "cyc.csv")
     stages = [_iso()] + paths.cyclic_stages(2, q_max=150e3, q_min=-50e3, d_eps=2e-4)
     py = paths.run_programme(LinearElastic(E, NU), stages, test="cyclic")
     py.to_csv(tmp_path / "py.csv")
-    ref = dr.read_csv(tmp_path / "py.csv")
+    ref = driver.read_csv(tmp_path / "py.csv")
     for col in ("stage", "eps_a", "q_Pa", "p_Pa", "eps_v"):
-        np.testing.assert_array_equal(cli[col], ref[col], err_msg=col)
+        np.testing.assert_array_equal(out[col], ref[col], err_msg=col)
     prog = tmp_path / "prog.toml"
     prog.write_text('[[stage]]\ntype = "isotropic"\np = 1e5\nn_steps = 4\n'
                     '[[stage]]\ntype = "undrained"\neps_a = 1e-3\nd_eps = 2e-4\n')
-    assert dr.main(["path", str(prog), *common, "--out", str(tmp_path / "prog")]) == 0
-    out = dr.read_csv(tmp_path / "prog.csv")
+    assert cli.main(["path", str(prog), *common, "--out", str(tmp_path / "prog")]) == 0
+    out = driver.read_csv(tmp_path / "prog.csv")
     np.testing.assert_allclose(out["q_Pa"][-1], 3 * G * 1e-3, rtol=1e-9)
 
 
@@ -164,13 +163,13 @@ def test_cli_cyclic_and_path_give_the_python_numbers(tmp_path):
     (["path", "/no/such/prog.toml"], "/no/such/prog.toml"),
 ])
 def test_cli_cyclic_and_path_bad_input_exits_2(capsys, args, message):
-    assert dr.main([*args, "--material", "elastic", "--no-png", "--out", "/tmp/h3d-x"]) == 2
+    assert cli.main([*args, "--material", "elastic", "--no-png", "--out", "/tmp/h3d-x"]) == 2
     assert message in capsys.readouterr().err.strip().splitlines()[-1]
 
 
 def test_cli_cyclic_that_cannot_reach_its_limit_exits_1_and_keeps_the_steps(tmp_path, capsys):
     args = ["cyclic", "--q-max", "5e6", "--q-min", "0", "--cycles", "1", "--d-eps", "1e-3",
             "--orientations", "turned:12x12x12+sym", "--no-png", "--out", str(tmp_path / "c")]
-    assert dr.main(args) == 1
+    assert cli.main(args) == 1
     assert "is not reached" in capsys.readouterr().err
-    assert len(dr.read_csv(tmp_path / "c.csv")["q_Pa"]) > 21  # isotropic + shear steps
+    assert len(driver.read_csv(tmp_path / "c.csv")["q_Pa"]) > 21  # isotropic + shear steps

@@ -5,7 +5,7 @@ import numpy as np
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.parameters import default_parameters
-from h3d_fenicsx.point import drivers
+from h3d_fenicsx.point import laboratory
 from h3d_fenicsx.point.plane_strain import plane_strain_biaxial, presheared_state
 
 E, NU, P0 = 40e6, 0.25, 150e3
@@ -30,7 +30,7 @@ def test_elastic_plane_strain_is_hookes_law():
 def test_presheared_state_is_isotropic_and_weaker():
     m = H3DMaterial(default_parameters().with_overrides(orientations="turned:8x8x8+sym",
                                                         substeps=1))
-    iso = drivers.isotropic_compression(m, 200e3, 20, axis="x2")
+    iso = laboratory.isotropic_compression(m, 200e3, 20, axis="x2")
     weak = presheared_state(m, iso.state, 200e3, 1e-3, strain=iso.end_strain)
     # The same isotropic stress (so a zone of it is in equilibrium in the specimen) ...
     sigma = m.stress_of(weak)[0]

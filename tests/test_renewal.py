@@ -19,7 +19,8 @@ from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.law.orientations import OrientationSet, orientation_set
 from h3d_fenicsx.law.parameters import H3DParameters
-from h3d_fenicsx.point.drivers import DriverOptions, isotropic_compression, isotropic_then_drained
+from h3d_fenicsx.point.driver import DriverOptions
+from h3d_fenicsx.point.laboratory import isotropic_compression, isotropic_then_drained
 
 pytestmark = pytest.mark.serial  # material-point tests: not again under MPI
 

@@ -104,7 +104,7 @@ def test_batched_preload_equals_the_single_point_driver(monkeypatch):
     ev = -q2["volumetric_strain"]
     assert ev[4] > ev[0] > ev[2] > ev[1] > 0
     # the single-point driver path is the homogeneous specimen's preload, bit for bit
-    from h3d_fenicsx.point.drivers import isotropic_compression
+    from h3d_fenicsx.point.laboratory import isotropic_compression
 
     own = H3DMaterial(PAR.with_overrides(e0=0.6), orientation_set(SET))
     np.testing.assert_array_equal(by_driver[2], isotropic_compression(own, 200e3, 20).state[0])

@@ -17,9 +17,9 @@ import basix
 import numpy as np
 from dolfinx import fem
 from dolfinx.io import XDMFFile
-from mpi4py import MPI
 
 import h3d_fenicsx
+from h3d_fenicsx.cli import rank0_print  # noqa: F401  (kept importable from here)
 
 
 def cell_averages(values: np.ndarray, points_per_cell: int, weights: np.ndarray) -> np.ndarray:
@@ -167,16 +167,6 @@ def plot_history(path: Path, history: dict[str, np.ndarray], title: str = "") ->
     curve = {k: history[k] for k in ("eps_a", "q", "p", "eps_v")}
     curve["e"] = history.get("avg_void_ratio")
     plot_triaxial(path, [curve], title=title)
-
-
-def rank0_print(comm=MPI.COMM_WORLD):
-    """A print function that prints on rank 0 only (flushed)."""
-
-    def _print(*args, **kwargs):
-        if comm.rank == 0:
-            print(*args, **kwargs, flush=True)
-
-    return _print
 
 
 def quadrature_weights(operator) -> np.ndarray:

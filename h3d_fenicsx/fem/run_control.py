@@ -12,6 +12,9 @@ import signal
 import threading
 from pathlib import Path
 
+# The demos' options, shared with the other command lines (kept importable from here).
+from h3d_fenicsx.cli import add_restart_arguments  # noqa: F401
+
 
 class RunInterrupted(RuntimeError):
     """The run stopped at a committed step on request (SIGINT, SIGTERM or the test hook).
@@ -103,23 +106,3 @@ def checkpoint_or_stop(comm, stop: StopRequest, step: int, save, *, every: int |
         if flags & 1:
             why = stop.requested or "the test hook"
             raise RunInterrupted(f"stopped after step {step} on {why}", path, step)
-
-
-def add_restart_arguments(parser, default_output: str) -> None:
-    """``--output`` and the checkpoint options (``--checkpoint-every``,
-    ``--checkpoint-minutes``, ``--restart``) of a demo whose run writes checkpoints."""
-    parser.add_argument("--output", type=Path, default=None,
-                        help=f"results folder [default: {default_output}, or the --restart "
-                             "folder]")
-    group = parser.add_argument_group("long runs: checkpoints and restart")
-    group.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                       help="write a checkpoint every N load steps [default: every "
-                            "--checkpoint-minutes of wall time]; one is always written at "
-                            "the end, after a failure, and on SIGINT/SIGTERM/SIGUSR1")
-    group.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
-                       help="wall time between checkpoints when --checkpoint-every is not "
-                            "given")
-    group.add_argument("--restart", type=Path, default=None, metavar="DIR",
-                       help="continue the run stored in the results folder DIR from its "
-                            "last checkpoint (same mesh, parameters and number of ranks; the "
-                            "final strain and the output cadence may change)")

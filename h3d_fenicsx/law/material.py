@@ -3,7 +3,7 @@
 A material is an object that updates ``n`` quadrature points at once from flat
 float64 arrays. It knows nothing of DOLFINx: the finite element operator
 (:mod:`h3d_fenicsx.fem.operator`) and the material-point drivers
-(:mod:`h3d_fenicsx.point.drivers`) call the same methods, so a law can be tested on
+(:mod:`h3d_fenicsx.point.driver`) call the same methods, so a law can be tested on
 its own and the FE solve can be compared with a material-point run step for
 step.
 

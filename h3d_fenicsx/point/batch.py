@@ -3,7 +3,7 @@
 A boundary value problem whose initial void ratio varies from point to point (issue 13,
 item 2) starts every point from its own stress-free state (alpha0 of its e0, eq. 20)
 and compresses it isotropically to the confining pressure, as the homogeneous specimen
-does at one point (:func:`h3d_fenicsx.point.drivers.isotropic_compression`, paper
+does at one point (:func:`h3d_fenicsx.point.laboratory.isotropic_compression`, paper
 section 4.2). Each distinct e0 is computed once. A few distinct values (material zones)
 go through that driver itself, so a zone of the field equals the homogeneous specimen
 bit for bit; many (a random field) through one batched Newton per load step, all points
@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from h3d_fenicsx.law.material import Material
-from h3d_fenicsx.point.drivers import DriverError, isotropic_compression
+from h3d_fenicsx.point.driver import DriverError
+from h3d_fenicsx.point.laboratory import isotropic_compression
 
 #: Up to this many distinct void ratios, each goes through the single-point driver.
 DRIVER_LIMIT = 16

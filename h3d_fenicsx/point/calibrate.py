@@ -586,7 +586,7 @@ def model_e0(params: H3DParameters, spec: RunSpec, options=None):
     """
     from scipy.optimize import brentq
 
-    from h3d_fenicsx.point.drivers import isotropic_compression, make_h3d_material
+    from h3d_fenicsx.point.laboratory import isotropic_compression, make_h3d_material
 
     cache: dict[float, tuple] = {}
 
@@ -662,7 +662,7 @@ def simulate(spec: RunSpec, param_dict: dict) -> dict:
     """
     t0 = time.perf_counter()
     try:
-        from h3d_fenicsx.point import drivers as dr
+        from h3d_fenicsx import point as dr
 
         params = H3DParameters.from_dict(param_dict)
         params = params.with_overrides(orientations=spec.orientations)

@@ -1,7 +1,7 @@
 """Staged and cyclic laboratory programmes at the material point.
 
 A programme is a list of :class:`Stage`, run one after the other on one material
-point and recorded as one :class:`~h3d_fenicsx.point.drivers.PointResults` (with a
+point and recorded as one :class:`~h3d_fenicsx.point.driver.PointResults` (with a
 ``stage`` column): e.g. isotropic compression to 100 kPa, drained shear to
 q = 150 kPa, undrained unloading to q = 0, ... A triaxial stage is strain
 controlled, in increments ``d_eps`` of the axial strain (compression or extension,
@@ -11,7 +11,7 @@ stress-controlled step onto it (a target beyond the peak, which the strain path
 never crosses, ends the stage with an error naming it). Cyclic tests
 (:func:`cyclic_stages`) are such programmes.
 
-From a file (``python -m h3d_fenicsx.drivers path FILE.toml``)::
+From a file (``h3d-point path FILE.toml``)::
 
     axis = "x1"                  # optional
     [[stage]]
@@ -40,7 +40,14 @@ from pathlib import Path
 import numpy as np
 
 from h3d_fenicsx.law.material import Material
-from h3d_fenicsx.point.drivers import (
+from h3d_fenicsx.point.controls import (
+    _lateral,
+    _shear_control,
+    deviator_control,
+    drained_control,
+    undrained_control,
+)
+from h3d_fenicsx.point.driver import (
     AXES,
     ConvergenceError,
     DriverError,
@@ -48,12 +55,7 @@ from h3d_fenicsx.point.drivers import (
     PointDriver,
     PointResults,
     StepControl,
-    _lateral,
     _Recorder,
-    _shear_control,
-    deviator_control,
-    drained_control,
-    undrained_control,
 )
 
 STAGE_TYPES = ("isotropic", "drained", "undrained")

@@ -9,7 +9,7 @@ anisotropic orientation set) are whatever the law gives: they are reported, and 
 no work in the 2D equilibrium.
 
 This is the per-component mixed control of the drivers
-(:func:`h3d_fenicsx.point.drivers.mixed_path` with the control ``"seeees"``): two
+(:func:`h3d_fenicsx.point.laboratory.mixed_path` with the control ``"seeees"``): two
 unknown strain components (``eps_11``, ``eps_12``), two stress targets, so a step
 is solved, cut back and run through the event loop exactly as the FE step is.
 
@@ -23,13 +23,15 @@ from __future__ import annotations
 import numpy as np
 
 from h3d_fenicsx.law.material import Material
-from h3d_fenicsx.point.drivers import (
+from h3d_fenicsx.point.driver import (
     DriverError,
     DriverOptions,
-    PathSegment,
     PointResults,
     _check_positive,
     _n_increments,
+)
+from h3d_fenicsx.point.laboratory import (
+    PathSegment,
     drained_triaxial,
     isotropic_compression,
     mixed_path,

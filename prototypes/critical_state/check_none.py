@@ -23,7 +23,8 @@ from point import Law, drained_from_model_e0  # noqa: E402
 
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import H3DParameters  # noqa: E402
-from h3d_fenicsx.point.drivers import DriverOptions, isotropic_then_drained  # noqa: E402
+from h3d_fenicsx.point.driver import DriverOptions  # noqa: E402
+from h3d_fenicsx.point.laboratory import isotropic_then_drained  # noqa: E402
 
 E0, P0, DA, EMAX = 0.70, 200e3, 1e-3, 0.20
 AT = (0.005, 0.01, 0.02, 0.05, 0.10, 0.15, 0.20)

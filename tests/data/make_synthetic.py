@@ -40,7 +40,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers as dr  # noqa: E402
+from h3d_fenicsx.point import driver, laboratory  # noqa: E402
 
 TRUE = {"kn_over_r_g": 2.0e8, "kt_over_kn": 0.5, "phi_g": 32.0}
 E0_MODEL = 0.80
@@ -59,10 +59,10 @@ def true_parameters(orientations: str):
 
 def model_run(p0: float, orientations: str, d_eps: float):
     axi = orientations.startswith("axisym")
-    mat = dr.make_h3d_material(true_parameters(orientations))
+    mat = laboratory.make_h3d_material(true_parameters(orientations))
     eps_log = d_eps * math.ceil(-math.log1p(-EPS_MAX) / d_eps - 1e-9)
-    return dr.isotropic_then_drained(mat, p0, eps_log, d_eps,
-                                     options=dr.DriverOptions(axisymmetric=axi))
+    return laboratory.isotropic_then_drained(mat, p0, eps_log, d_eps,
+                                             options=driver.DriverOptions(axisymmetric=axi))
 
 
 def write_kfs(path: Path, res, p0: float, rng: np.random.Generator) -> None:
