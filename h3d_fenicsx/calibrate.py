@@ -9,7 +9,8 @@ import warnings
 
 from h3d_fenicsx.point import calibrate as _module
 
-MESSAGE = ("h3d_fenicsx.calibrate is deprecated: import h3d_fenicsx.point.calibrate")
+MESSAGE = ("h3d_fenicsx.calibrate is deprecated: use h3d_fenicsx.point.calibrate (the command "
+           "line: 'h3d-calibrate' or 'python -m h3d_fenicsx.point.calibrate')")
 
 if __name__ == "__main__":
     warnings.warn(MESSAGE, DeprecationWarning, stacklevel=1)

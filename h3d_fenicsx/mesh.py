@@ -9,7 +9,8 @@ import warnings
 
 from h3d_fenicsx.fem import mesh as _module
 
-MESSAGE = ("h3d_fenicsx.mesh is deprecated: import h3d_fenicsx.fem.mesh")
+MESSAGE = ("h3d_fenicsx.mesh is deprecated: use h3d_fenicsx.fem.mesh (the command line: "
+           "'python -m h3d_fenicsx.fem.mesh')")
 
 if __name__ == "__main__":
     warnings.warn(MESSAGE, DeprecationWarning, stacklevel=1)
