@@ -2,7 +2,8 @@
 
 The core of the material-point layer: the step controls (:class:`StepControl`), the
 driver (:class:`PointDriver`), its options (:class:`DriverOptions`) and its per-step
-record (:class:`PointResults`). The laboratory tests built on it are in
+record (:class:`PointResults`). The step controls of the triaxial tests are in
+:mod:`h3d_fenicsx.point.controls`, the laboratory tests built on them in
 :mod:`h3d_fenicsx.point.laboratory`, staged programmes in :mod:`h3d_fenicsx.point.paths`,
 the ``h3d-point`` command line in :mod:`h3d_fenicsx.point.cli`. Only the batched
 interface of :mod:`h3d_fenicsx.law.material` is used. The driver is the reference the
