@@ -48,7 +48,7 @@ from h3d_fenicsx.fem.solver import LoadStepper, StepSolver
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.parameters import default_parameters
-from h3d_fenicsx.point.drivers import isotropic_compression
+from h3d_fenicsx.point.laboratory import isotropic_compression
 
 # %% [markdown]
 # ## Options

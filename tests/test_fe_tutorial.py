@@ -16,7 +16,7 @@ dolfinx = require("dolfinx")
 
 from h3d_fenicsx.law.h3d import H3DMaterial  # noqa: E402
 from h3d_fenicsx.law.parameters import default_parameters  # noqa: E402
-from h3d_fenicsx.point import drivers  # noqa: E402
+from h3d_fenicsx.point import laboratory as drivers  # noqa: E402
 
 SCRIPT = REPO / "demos" / "tutorial_triaxial.py"
 MESH = REPO / "meshes" / "cylinder_n2.msh"

@@ -498,7 +498,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         settings: The test settings (validated first).
         material: The law.
         initial_state: A state ``[1, m]`` in equilibrium with an isotropic ``p0`` (e.g.
-            from :func:`h3d_fenicsx.point.drivers.isotropic_compression`), copied to
+            from :func:`h3d_fenicsx.point.laboratory.isotropic_compression`), copied to
             every point; or ``initial_state(specimen)`` returning ``[n_points, m]``
             (one state per local point, e.g. with a weaker zone). Not used when the
             run continues from ``restart``.

@@ -422,7 +422,7 @@ def run_footing(comm, settings: FootingSettings, material: Material, initial_sta
         settings: The settings (validated first).
         material: The law.
         initial_state: The isotropic state ``[1, m]`` at ``q0`` (e.g. from
-            :func:`h3d_fenicsx.point.drivers.isotropic_compression`).
+            :func:`h3d_fenicsx.point.laboratory.isotropic_compression`).
         log: Progress printer (rank 0), default silent.
         mesh: A 2D mesh of the half domain instead of the graded one.
         on_row: ``on_row(row, model)`` after every committed step (and at the start).

@@ -3,7 +3,7 @@
 The law's response depends on ``kn / r_g`` (a stress), ``kt / kn``, ``phi_g`` and the
 initial void ratio (H3D-NOTES §4; Xiong, Nicot & Yin 2017, eqs. 1, 16-20). This module
 fits any subset of the parameters to a set of laboratory tests by weighted least
-squares, running the material-point drivers (:mod:`h3d_fenicsx.point.drivers`) for every
+squares, running the material-point drivers (:mod:`h3d_fenicsx.point.laboratory`) for every
 test and parameter vector, in parallel.
 
 What is compared (all in the laboratory convention, compression positive):
@@ -60,7 +60,7 @@ fit from its best point. The standard errors come from the Jacobian at the optim
 include that jitter (:func:`standard_errors`).
 
 Model runs use the axisymmetric fast path (``axisym:`` sets,
-:class:`~h3d_fenicsx.point.drivers.DriverOptions` ``axisymmetric=True``, loading along x1;
+:class:`~h3d_fenicsx.point.driver.DriverOptions` ``axisymmetric=True``, loading along x1;
 default ``axisym:48x48+sym``, axial increments of 2e-4 up to 2 % and 1e-3 beyond, chosen
 by ``demos/calibrate_kfs.py --study``: q within about 3 % of the peak (RMS) of the
 default set at 1e-4 increments, eps_v within 0.13 %) in worker processes with one Numba
