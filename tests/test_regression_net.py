@@ -24,7 +24,10 @@ the kernel from a real one, measured against what d58a5cb computed, right or wro
 that the law itself is right is checked elsewhere (hand values, the paper's features,
 the tangent against differences).
 
-The fast tier reruns every 8th point; the whole net is marked ``slow``.
+The fast tier reruns every 8th point (about 1 300, some 6-10 s); the whole net (about
+1 min) is marked ``slow``. The checker is tested too: stored stresses moved by 1e-8 p
+and a flag flipped far from any threshold are caught, kn x (1 + 1e-8) fails the net,
+and the general kernel (a round-off change, ``slow``) passes it.
 """
 
 from __future__ import annotations
@@ -132,7 +135,10 @@ def compare(table, group: nl.Group, rows: np.ndarray, new: dict[str, np.ndarray]
         fail[key] = np.flatnonzero(agree & ~(err <= STRESS_TOL * p))
     dt = np.linalg.norm((new["tangent"] - d["tangent"]).reshape(-1, 36), axis=1)
     norm = np.linalg.norm(d["tangent"].reshape(-1, 36), axis=1)
-    fail["tangent"] = np.flatnonzero(agree & ~(dt <= TANGENT_TOL * norm))
+    # floor: a buckled point's tangent is zero (1e-12 of kn / r_g is far below round-off
+    # of any living one)
+    floor = 1e-12 * table["kn"][d["param"]] / table["r_g"][d["param"]]
+    fail["tangent"] = np.flatnonzero(agree & ~(dt <= TANGENT_TOL * np.maximum(norm, floor)))
     fail["void_ratio"] = np.flatnonzero(agree & ~(np.abs(new["void_ratio"] - d["void_ratio"])
                                                   <= VOID_TOL))
     if "meso" in d:
@@ -228,3 +234,42 @@ def test_checker_catches_a_real_change():
     v = compare(table, g, rows, flipped)
     assert v.outside_band.tolist() == [far]
     assert set(v.disagree) == {far, int(near[0])}
+
+
+def _rerun_changed(kn_factor: float = 1.0, general_kernel: bool = False, rows=None):
+    table, groups = load()
+    table = dict(table, kn=table["kn"] * kn_factor)
+    material = nl.material
+
+    def patched(*args, **kwargs):
+        mat = material(*args, **kwargs)
+        mat._general_kernel = general_kernel
+        return mat
+
+    g = groups["one"]
+    rows = np.arange(0, g.n, 97) if rows is None else rows
+    nl.material = patched
+    try:
+        new = rerun(table, g, rows)
+    finally:
+        nl.material = material
+    return compare(load()[0], g, rows, new), new, g.data["stress"][rows]
+
+
+def test_net_catches_a_changed_law():
+    """A real change as small as kn x (1 + 1e-8) fails the net at most points."""
+    v, new, _ = _rerun_changed(kn_factor=1.0 + 1e-8)
+    assert v.failures["stress"].size > 0.8 * new["stress"].shape[0]
+    assert v.outside_band.size == 0
+
+
+@pytest.mark.slow
+def test_net_lets_a_round_off_change_through():
+    """The general kernel (the same algorithm, the other arithmetic path) passes the net:
+    its tolerances are not tighter than round-off. It differs from the fast kernel at a
+    few elastic points only (up to about 1e-13 p), so those are rerun."""
+    d = load()[1]["one"].data
+    rows = np.flatnonzero((d["band"] == 0) & (d["kind"] == nl.KINDS.index("elastic")))
+    v, new, stored = _rerun_changed(general_kernel=True, rows=rows)
+    assert np.any(new["stress"] != stored)  # it does differ (at round-off)
+    assert not v.problems() and v.disagree.size == 0
