@@ -28,10 +28,15 @@ public interface only is in ``netlib.py``):
 
 Threshold points: along a random direction of the step the strain scale is bisected
 to the last float before the first change of the regime flags; the distance is the
-derivative of the band's measure (overlap / 2 r_g of the opening contact, (mu N - |T|)
-/ (mu N) of the sliding one, the hexagon's opening angle for buckling: contact 2 or 4
-opening or the hexagon flattening) times the offset in scale; the point is then placed
-at a target distance, 70 % within the band (1e-15 ... 5e-10), 30 % just outside it
+derivative of the band's measure times the offset in scale: for ``sliding``
+(mu N - |T|) / (mu N) of the contact whose elastic trial reaches the Coulomb cone; for
+``opening`` the overlap / 2 r_g of the contact that opens, past the criterion
+-event_tol 2 r_g; for ``buckling`` the opening angle (rad) of the hexagon that is lost.
+A meso-structure is lost when one of its contacts opens (H3D-NOTES §4), so the last
+two bands are built on the same kind of event, measured in the two units of the
+issue; in practice it is contact 2 or 4 (along n) in 97 % of them, contact 1 or 3 in
+3 %, and the geometric limit (the hexagon flattens) twice. The point is then placed at
+a target distance, 70 % within the band (1e-15 ... 5e-10), 30 % just outside it
 (2e-9 ... 1e-7), on either side.
 """
 
