@@ -38,7 +38,7 @@ import numpy as np
 
 from h3d_fenicsx.law import kernel as _k
 from h3d_fenicsx.law.parameters import H3DParameters, default_parameters
-from h3d_fenicsx.point.drivers import (
+from h3d_fenicsx.point import (
     PointResults,
     drained_triaxial,
     isotropic_compression,
