@@ -2,9 +2,10 @@
 
 Each function gives the :class:`~h3d_fenicsx.point.driver.StepControl` of one step of a
 triaxial test along the axis ``a`` (index 0, 1 or 2 of the axial normal component):
-drained (lateral stresses held), undrained (constant volume, equal lateral stresses)
-and a step that lands on a deviator exactly. Shared by the laboratory tests
-(:mod:`h3d_fenicsx.point.laboratory`) and the staged programmes
+drained (lateral stresses held), undrained (constant volume, equal lateral stresses),
+a step that lands on a deviator exactly, and the oedometric step that lands on a
+vertical stress (lateral strains zero, :mod:`h3d_fenicsx.point.oedometer`). Shared by
+the laboratory tests (:mod:`h3d_fenicsx.point.laboratory`) and the staged programmes
 (:mod:`h3d_fenicsx.point.paths`).
 """
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from h3d_fenicsx.point.driver import DriverOptions, StepControl
 
-__all__ = ["deviator_control", "drained_control", "undrained_control"]
+__all__ = ["deviator_control", "drained_control", "oedometric_control", "undrained_control"]
 
 
 def _lateral(a: int) -> tuple[int, int]:
@@ -93,3 +94,16 @@ def deviator_control(a: int, q: float, opt: DriverOptions, confining: float | No
     rws = np.vstack([q_row] + ([] if opt.axisymmetric else [diff]) + [eye[c] for c in rows])
     return StepControl(np.zeros(6), free, rws, [q] + [0.0] * (len(lead) - 1 + len(cols)), key=key)
 
+
+
+def oedometric_control(a: int, sigma_v: float, opt: DriverOptions,
+                       key: str = "oedometric") -> StepControl:
+    """An oedometric step that reaches the vertical stress ``sigma_v`` (Pa, compression
+    positive) along axis ``a`` exactly: the lateral strains held at zero (a rigid ring),
+    the axial strain increment the unknown (and the shear strains, their stresses zero,
+    unless ``opt.shear == "strain"`` or the path is axisymmetric)."""
+    cols, rows = _shear_control(opt)
+    eye = np.eye(6)
+    free = eye[:, [a] + cols]
+    rws = eye[[a] + rows, :]
+    return StepControl(np.zeros(6), free, rws, [-sigma_v] + [0.0] * len(cols), key=key)
