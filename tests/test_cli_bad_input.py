@@ -210,7 +210,7 @@ if not _ROOT:
 #: command, without a start-up of Python and Numba per case); as DRIVER_CASES.
 DRIVER_MAIN_CASES = [
     ("d-eps-negative", ["undrained", "--d-eps=-1e-4"], "d_eps = -0.0001"),
-    ("eps-max-not-whole", ["oedometric", "--eps-max", "0.25", "--d-eps", "0.3"],
+    ("eps-max-not-whole", ["drained", "--eps-max", "0.25", "--d-eps", "0.3"],
      "d_eps = 0.3"),
     ("max-iter-zero", ["drained", "--max-iter", "0"], "max_iter = 0"),
     ("progress-zero", ["drained", "--progress", "0"], "progress = 0"),

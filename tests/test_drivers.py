@@ -137,7 +137,7 @@ def test_cli_without_matplotlib_asks_for_it_or_no_png(tmp_path, monkeypatch, cap
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a: None if name == "matplotlib" else real(name, *a))
-    args = ["oedometric", "--material", "elastic", "--eps-max", "0.001", "--d-eps", "1e-4",
+    args = ["oedometric", "--material", "elastic", "--sigma-v", "25,50",
             "--out", str(tmp_path / "oed")]
     assert cli.main(args) == 2
     assert "--no-png" in capsys.readouterr().err.splitlines()[-1]
@@ -150,8 +150,8 @@ def test_cli_writes_png(tmp_path):
 
     require("matplotlib")
     out = tmp_path / "oed"
-    assert cli.main(["oedometric", "--material", "elastic", "--eps-max", "0.001",
-                     "--d-eps", "1e-4", "--out", str(out)]) == 0
+    assert cli.main(["oedometric", "--material", "elastic", "--sigma-v", "25,50",
+                     "--out", str(out)]) == 0
     assert out.with_suffix(".png").stat().st_size > 1000
 
 

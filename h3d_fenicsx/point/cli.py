@@ -7,6 +7,10 @@ precision) and PREFIX.png::
 
     h3d-point drained --material elastic --p0 200e3 --eps-max 0.01 --d-eps 1e-4 \
         --out results/drained
+    h3d-point oedometric --sigma-v 25,400,25,400 --out results/oedometer
+
+The oedometric test is controlled by the vertical stress
+(:mod:`h3d_fenicsx.point.oedometer`).
 
 Every option is checked before any step of the law (:func:`run_cli`): a bad value exits
 with status 2 and one line naming it, a run that does not converge with status 1. The
@@ -44,8 +48,14 @@ from h3d_fenicsx.point.laboratory import (
     isotropic_compression,
     make_h3d_material,
     mixed_path,
-    oedometric_compression,
     undrained_triaxial,
+)
+from h3d_fenicsx.point.oedometer import (
+    START_MODES,
+    OedometerResults,
+    oedometric_sigma_v,
+    parse_sigma_v,
+    plot_oedometer,
 )
 
 __all__ = ["TESTS", "build_parser", "main", "run_cli"]
@@ -87,13 +97,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="constitutive law (default: h3d with the calibrated defaults)")
     p.add_argument("--young", type=float, default=100e6, help="elastic: E in Pa")
     p.add_argument("--poisson", type=float, default=0.25, help="elastic: Poisson ratio")
-    p.add_argument("--p0", type=float, default=200e3,
-                   help="confining / isotropic pressure in Pa (default 200e3)")
+    p.add_argument("--p0", type=float, default=None,
+                   help="confining / isotropic pressure in Pa (default 200e3; not oedometric)")
     p.add_argument("--n-iso", type=int, default=20, help="stress increments to reach p0")
     p.add_argument("--axis", default="x1",
                    help="loading axis: x1, x2 or x3 (axisym: orientation sets: x1 only)")
-    p.add_argument("--eps-max", type=float, default=0.25, help="final axial strain")
-    p.add_argument("--d-eps", type=float, default=1e-4, help="axial strain increment")
+    p.add_argument("--eps-max", type=float, default=None,
+                   help="final axial strain (default 0.25; not oedometric)")
+    p.add_argument("--d-eps", type=float, default=None,
+                   help="axial strain increment (default 1e-4; not oedometric)")
     p.add_argument("--set", action="append", default=[], metavar="COMP=e:VAL|s:VAL",
                    help="mixed: per component (xx yy zz yz xz xy; tensor components, "
                         "compression positive) a strain increment per step (e) or a stress "
@@ -124,6 +136,21 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--q-min", type=float, default=None, help="lower deviator stress (Pa)")
     c.add_argument("--eps-min", type=float, default=None,
                    help="lower axial strain; with it, --eps-max is the upper one")
+    o = p.add_argument_group(
+        "oedometric", "lateral strains zero, controlled by the vertical stress sigma_v: a "
+                      "start to the first value of --sigma-v, then a branch to each further "
+                      "value (loading, unloading, reloading), in steps of at most "
+                      "--d-ln-sigma in ln sigma_v, each branch ending exactly on its value. "
+                      "The CSV has sigma_v_kPa, eps_a_pct (= eps_v), e, sigma_h_kPa, K0 and "
+                      "the driver's columns; --p0, --eps-max and --d-eps do not apply")
+    o.add_argument("--sigma-v", default=None, metavar="KPA,KPA,...",
+                   help="vertical stresses in kPa, the start then the branch ends, e.g. "
+                        "25,400,25,400 (start at 25, load to 400, unload to 25, reload)")
+    o.add_argument("--start", choices=START_MODES, default="oedometric",
+                   help="how the start is reached from the unloaded state: oedometric (K0, "
+                        "default) or isotropic")
+    o.add_argument("--d-ln-sigma", type=float, default=0.05,
+                   help="largest step in ln sigma_v on the branches (default 0.05)")
     h3d_parameters.add_arguments(p)
     return p
 
@@ -158,6 +185,7 @@ class _CliPlan:
     png_path: Path | None
     segment: PathSegment | None = None
     stages: list | None = None
+    sigma_v: tuple[float, ...] | None = None
 
 
 def _check_axisymmetric(args: argparse.Namespace, name: str, control, values) -> None:
@@ -196,11 +224,12 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
     from h3d_fenicsx.law.elastic import LinearElastic
     from h3d_fenicsx.law.orientations import ALIASES
 
+    sigma_v = _check_oedometric(args)
     _check_positive("p0", args.p0, " Pa")
     _check_count("n_iso", args.n_iso)
     eps_max = _check_positive("eps_max", args.eps_max)
     d_eps = _check_positive("d_eps", args.d_eps)
-    if args.test in ("drained", "undrained", "oedometric"):
+    if args.test in ("drained", "undrained"):
         _n_increments(eps_max, d_eps)  # a whole number of increments
     _check_count("steps", args.steps)
     _check_count("max_iter", args.max_iter)
@@ -243,7 +272,41 @@ def _check_cli(args: argparse.Namespace) -> _CliPlan:
         if material.orientations.axisymmetric:
             _check_axisymmetric(args, name, control, values)
         opt = dataclasses.replace(opt, axisymmetric=material.orientations.axisymmetric)
-    return _CliPlan(material, opt, csv_path, png_path, segment, stages)
+    return _CliPlan(material, opt, csv_path, png_path, segment, stages, sigma_v)
+
+
+#: The defaults of the options an oedometric test does not take.
+_NOT_OEDOMETRIC = {"p0": 200e3, "eps_max": 0.25, "d_eps": 1e-4}
+
+
+def _check_oedometric(args: argparse.Namespace) -> tuple[float, ...] | None:
+    """The oedometric options (the sigma_v list in Pa, else None); fills in the defaults
+    of --p0, --eps-max and --d-eps, which an oedometric test refuses."""
+    given = [k for k in _NOT_OEDOMETRIC if getattr(args, k) is not None]
+    for k, v in _NOT_OEDOMETRIC.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if args.test != "oedometric":
+        if args.sigma_v is not None:
+            raise DriverError(f"--sigma-v is not allowed with '{args.test}': it is an option "
+                              "of 'oedometric'")
+        return None
+    if args.sigma_v is None or given:
+        what = (f"--{given[0].replace('_', '-')} does not apply" if given
+                else "--sigma-v is missing")
+        raise DriverError(
+            f"oedometric: {what}: the test is now controlled by the vertical stress, give "
+            "--sigma-v KPA,... (e.g. 25,400,25,400: start, load, unload, reload); the former "
+            "strain-controlled path after --p0 is 'mixed --set xx=e:D_EPS --steps N'")
+    values = parse_sigma_v(args.sigma_v)
+    if not (math.isfinite(args.d_ln_sigma) and 0.0 < args.d_ln_sigma <= 1.0):
+        raise DriverError(f"d_ln_sigma = {args.d_ln_sigma!r} is not allowed: it must be in "
+                          "(0, 1]")
+    for s0, s1 in zip(values, values[1:], strict=False):
+        if s0 == s1:
+            raise DriverError(f"--sigma-v {args.sigma_v!r}: {s1 / 1e3:g} kPa repeats the "
+                              "previous value, each branch must change sigma_v")
+    return values
 
 
 def _programme_stages(args: argparse.Namespace) -> list:
@@ -273,8 +336,10 @@ def _programme_stages(args: argparse.Namespace) -> list:
     return [paths.Stage("isotropic", p=args.p0, n_steps=args.n_iso), *stages]
 
 
-def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> PointResults:
-    """Run the test described by parsed ``args``; write CSV/PNG; return the results.
+def run_cli(args: argparse.Namespace,
+            log: Callable[[str], None] = print) -> PointResults | OedometerResults:
+    """Run the test described by parsed ``args``; write CSV/PNG; return the results
+    (:class:`~h3d_fenicsx.point.oedometer.OedometerResults` for ``oedometric``).
 
     Every option is checked first (:func:`_check_cli`), before any step of the law.
 
@@ -286,6 +351,8 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
     material, opt = plan.material, plan.options
     if plan.stages is not None:
         return _run_programme_cli(args, plan, log)
+    if plan.sigma_v is not None:
+        return _run_oedometric_cli(args, plan, log)
     if args.test == "mixed":
         state, strain = None, None
         if not args.no_preload:
@@ -301,12 +368,9 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
         elif args.test == "drained":
             res = drained_triaxial(material, iso.state, args.eps_max, args.d_eps, args.axis,
                                    args.p0, opt, strain)
-        elif args.test == "undrained":
+        else:
             res = undrained_triaxial(material, iso.state, args.eps_max, args.d_eps, args.axis,
                                      opt, strain)
-        else:
-            res = oedometric_compression(material, iso.state, args.eps_max, args.d_eps,
-                                         args.axis, opt, strain)
         if res is not iso:
             res.preload = iso
     csv_path = res.to_csv(plan.csv_path)
@@ -314,6 +378,19 @@ def run_cli(args: argparse.Namespace, log: Callable[[str], None] = print) -> Poi
     if plan.png_path is not None:
         png = res.plot(plan.png_path, title=f"{args.test} ({args.material}, axis {args.axis})")
         log(f"wrote {png}")
+    return res
+
+
+def _run_oedometric_cli(args: argparse.Namespace, plan: _CliPlan, log) -> OedometerResults:
+    """``oedometric``: the sigma_v-controlled test; the CSV and the e-ln sigma_v PNG."""
+    sv = plan.sigma_v
+    res = oedometric_sigma_v(plan.material, sv[1:], sigma_start=sv[0], start=args.start,
+                             d_ln_sigma=args.d_ln_sigma, n_start=args.n_iso, axis=args.axis,
+                             options=plan.options)
+    log(f"wrote {res.to_csv(plan.csv_path)}")
+    if plan.png_path is not None:
+        title = f"oedometric ({args.material}, axis {args.axis}, {args.start} start)"
+        log(f"wrote {plot_oedometer([res], plan.png_path, title=title)}")
     return res
 
 

@@ -43,7 +43,7 @@ from h3d_fenicsx.point.driver import (
 from h3d_fenicsx.point.laboratory import isotropic_compression
 
 __all__ = ["SIGMA_START", "START_MODES", "OedometerResults", "oedometric_sigma_v",
-           "parse_sigma_v"]
+           "parse_sigma_v", "plot_oedometer"]
 
 #: Vertical stress (Pa) of the start of the comparison: below it the laboratory readings
 #: include the seating of the specimen, and the sand's stiffness is finite above it.
@@ -87,12 +87,16 @@ class OedometerResults:
         return np.flatnonzero(np.r_[b[1:] != b[:-1], True])
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The CSV columns, in order."""
+        """The CSV columns, in order: the oedometer's, then the driver's full record."""
         n = len(self.branch)
-        return {"step": np.arange(n), "branch": self.branch, "sigma_v_kPa": self.sigma_v_kpa,
+        cols = {"step": np.arange(n), "branch": self.branch, "sigma_v_kPa": self.sigma_v_kpa,
                 "eps_a_pct": self.eps_a_pct,
                 "e": self.e if self.e is not None else np.full(n, np.nan),
                 "sigma_h_kPa": self.sigma_h_kpa, "K0": self.k0}
+        for k, v in self.results.columns().items():
+            if k not in cols and k != "stage":
+                cols[k] = v
+        return cols
 
     def to_csv(self, path) -> Path:
         """Write :meth:`columns` as CSV (``%.17g``); return the path."""
@@ -104,6 +108,48 @@ class OedometerResults:
             for i in range(len(self.branch)):
                 f.write(",".join(f"{cols[k][i]:.17g}" for k in cols) + "\n")
         return path
+
+
+def plot_oedometer(runs: Sequence[OedometerResults], path, labels: Sequence[str] | None = None,
+                   lab: Sequence[tuple[np.ndarray, np.ndarray] | None] | None = None,
+                   title: str | None = None) -> Path:
+    """Save e against ln sigma_v (with laboratory points ``lab[i] = (sigma_v_kpa, e)``),
+    the axial strain and K0 against sigma_v, as a PNG; return the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4.3))
+    labels = list(labels) if labels is not None else [None] * len(runs)
+    lab = list(lab) if lab is not None else [None] * len(runs)
+    for i, (r, name, pts) in enumerate(zip(runs, labels, lab, strict=True)):
+        color = f"C{i % 10}"
+        keep = r.branch > 0  # from the start on, as compared
+        if r.e is not None:
+            ax[0].semilogx(r.sigma_v_kpa[keep], r.e[keep], color=color, label=name)
+        if pts is not None:
+            ax[0].semilogx(pts[0], pts[1], "o", ms=3, mfc="none", color=color)
+        ax[1].plot(r.sigma_v_kpa, r.eps_a_pct, color=color, label=name)
+        ax[2].plot(r.sigma_v_kpa[1:], r.k0[1:], color=color, label=name)
+    ax[0].set(xlabel="vertical stress sigma_v (kPa)", ylabel="void ratio e",
+              title="lines: model; circles: laboratory" if any(p is not None for p in lab)
+              else None)
+    ax[1].set(xlabel="vertical stress sigma_v (kPa)", ylabel="axial strain (%)")
+    ax[1].invert_yaxis()
+    ax[2].set(xlabel="vertical stress sigma_v (kPa)", ylabel="K0 = sigma_h / sigma_v")
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+    if any(lb is not None for lb in labels):
+        ax[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def parse_sigma_v(spec: str | Sequence[float]) -> tuple[float, ...]:
@@ -209,11 +255,11 @@ def oedometric_sigma_v(material: Material, sigma_v: Sequence[float],
 def _oedometer_view(res: PointResults, a: int, targets: tuple[float, ...]) -> OedometerResults:
     """The driver's record in the oedometer's units."""
     r1, r2 = _lateral(a)
-    sv = res.stress[:, a]
-    sh = 0.5 * (res.stress[:, r1] + res.stress[:, r2])
+    sv = res.stress[:, a] + 0.0  # + 0.0: no -0 in the CSV
+    sh = 0.5 * (res.stress[:, r1] + res.stress[:, r2]) + 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         k0 = np.where(sv != 0.0, sh / np.where(sv != 0.0, sv, 1.0), np.nan)
     return OedometerResults(sigma_v_kpa=sv / 1e3, sigma_h_kpa=sh / 1e3, k0=k0,
-                            eps_a_pct=100.0 * res.strain[:, a], e=res.e, branch=res.stage,
+                            eps_a_pct=100.0 * res.strain[:, a] + 0.0, e=res.e, branch=res.stage,
                             targets_kpa=tuple(t / 1e3 for t in targets), results=res)
 
