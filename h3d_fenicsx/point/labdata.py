@@ -1,6 +1,6 @@
 """Laboratory test files for the calibration: reading, units, test types, the envelope.
 
-Two formats are read:
+Three formats are read:
 
 ``kfs``
     The file format of the drained triaxial tests of the Karlsruhe fine sand database
@@ -10,6 +10,11 @@ Two formats are read:
     ``q [kPa]``, ``p [kPa]``, ``q/p [-]`` (any line ending). The first row is the state
     at the start of shearing: its void ratio is ``e0`` and it gives the confining
     pressure.
+``kfs-oedometer``
+    The oedometric tests of the same database: the same layout with the columns
+    ``sigma1 [kPa]`` (vertical effective stress), ``eps1 [%]`` (vertical strain),
+    ``Void ratio [-]``; loading, unloading and reloading branches follow each other in
+    the rows (:func:`oedometer_branches`). The test type is ``oedometric``.
 ``csv``
     Plain delimited text (comma, semicolon, tab or whitespace, detected from the first
     data row), any number of header lines before the first all-numeric row; the columns
@@ -22,7 +27,12 @@ stresses in Pa (``q = sigma_a - sigma_r``, ``p = (sigma_a + 2 sigma_r)/3``).
 
 A test's type (``drained``, ``undrained``, ``oedometric``, ``isotropic``), its starting
 pressure ``p0`` and void ratio ``e0`` come from the file where it gives them (the first
-reading), otherwise from the caller (command-line options or a TOML manifest, see
+reading), otherwise from the caller. An oedometric test is controlled and compared by the
+vertical stress ``sigma_v`` (a ``kfs-oedometer`` file, or a csv column mapped to
+``sigma_v``), not by p: its ``p0`` is the vertical stress of the start of the comparison,
+:data:`~h3d_fenicsx.point.oedometer.SIGMA_START` (25 kPa; the readings below it include
+the seating), and its ``e0`` the void ratio there on the first loading branch
+(interpolated linearly), where the model starts (command-line options or a TOML manifest, see
 :func:`read_manifest`). Every problem with a file raises :class:`LabDataError` with a
 one-line message naming the file and the value.
 """
@@ -43,15 +53,17 @@ TEST_TYPES = ("drained", "undrained", "oedometric", "isotropic")
 REQUIRED = {
     "drained": ("eps_a", "q", "eps_v"),
     "undrained": ("eps_a", "q", "p"),
-    "oedometric": ("p", ("eps_v", "eps_a", "e")),
+    "oedometric": ("sigma_v", ("e", "eps_a", "eps_v")),
     "isotropic": ("p", ("eps_v", "e")),
 }
 #: Quantities a column can be mapped to.
-QUANTITIES = ("eps_a", "eps_v", "q", "p", "e")
-FORMATS = ("kfs", "csv")
+QUANTITIES = ("eps_a", "eps_v", "q", "p", "e", "sigma_v")
+FORMATS = ("kfs", "csv", "kfs-oedometer")
 #: Columns of the kfs format (1-based) for each quantity, and its units.
 KFS_COLUMNS = {"eps_a": 1, "eps_v": 2, "e": 5, "q": 6, "p": 7}
 KFS_UNITS = ("percent", "kPa")
+#: Columns of the kfs-oedometer format (1-based): sigma1, eps1, void ratio.
+KFS_OEDOMETER_COLUMNS = {"sigma_v": 1, "eps_a": 2, "e": 3}
 #: Unit names -> factor to the package's units (strain: fraction; stress: Pa).
 STRAIN_UNITS = {"percent": 1e-2, "%": 1e-2, "fraction": 1.0, "-": 1.0, "permille": 1e-3}
 STRESS_UNITS = {"pa": 1.0, "kpa": 1e3, "mpa": 1e6}
@@ -78,6 +90,9 @@ class LabTest:
             ``sigma_r = p - q/3`` of the first reading, else its ``p``.
         e0: Void ratio at the start of the test (after consolidation).
         meta: Where p0 and e0 came from, the format and units.
+        sigma_v: Vertical stress (Pa) per reading (oedometric tests), or None.
+        branch: Branch of each reading (oedometric tests: 1 first loading, 2 unloading,
+            3 reloading, ...), or None.
     """
 
     name: str
@@ -91,10 +106,12 @@ class LabTest:
     p0: float
     e0: float
     meta: dict = field(default_factory=dict)
+    sigma_v: np.ndarray | None = None
+    branch: np.ndarray | None = None
 
     @property
     def n_readings(self) -> int:
-        for v in (self.eps_a, self.p, self.q, self.eps_v, self.e):
+        for v in (self.eps_a, self.p, self.q, self.eps_v, self.e, self.sigma_v):
             if v is not None:
                 return len(v)
         return 0
@@ -216,8 +233,8 @@ def _table(path: Path, lines: list[str], fmt: str):
     if first is None:
         raise LabDataError(f"test file {str(path)!r} has no numeric readings")
     header = [ln for ln in lines[:first] if ln.strip()]
-    if fmt == "kfs" and len(header) < 1:
-        raise LabDataError(f"test file {str(path)!r} is not in the kfs format: no header lines "
+    if fmt in ("kfs", "kfs-oedometer") and len(header) < 1:
+        raise LabDataError(f"test file {str(path)!r} is not in the {fmt} format: no header lines "
                            "(expected two header lines and a blank line before the readings)")
     rows, ncol = [], None
     for i in range(first, len(lines)):
@@ -273,7 +290,7 @@ def _column(path: Path, table: np.ndarray, names: list[str] | None, key: str, co
 # --------------------------------------------------------------------------------------
 
 
-def read_test(path, fmt: str | None = None, kind: str = "drained",
+def read_test(path, fmt: str | None = None, kind: str | None = None,
               columns: str | Mapping | None = None, units: str | Sequence[str] | None = None,
               p0: float | None = None, e0: float | None = None,
               name: str | None = None) -> LabTest:
@@ -281,8 +298,10 @@ def read_test(path, fmt: str | None = None, kind: str = "drained",
 
     Args:
         path: The file.
-        fmt: ``"kfs"`` or ``"csv"``; default from the suffix (``.csv`` -> csv, else kfs).
-        kind: Test type, one of :data:`TEST_TYPES`.
+        fmt: ``"kfs"``, ``"kfs-oedometer"`` or ``"csv"``; default from the suffix
+            (``.csv`` -> csv, else kfs).
+        kind: Test type, one of :data:`TEST_TYPES` (default drained; oedometric for
+            kfs-oedometer, the only type of that format).
         columns: Column mapping (``"eps_a=1,q=6"`` or a dict); csv only (kfs has fixed
             columns). Default for csv: header names equal to the quantity names.
         units: ``"percent,kPa"`` (strain unit, stress unit); default percent and kPa.
@@ -298,16 +317,34 @@ def read_test(path, fmt: str | None = None, kind: str = "drained",
             unknown type, units or format, p0 or e0 neither in the file nor given.
     """
     path = Path(path)
-    if kind not in TEST_TYPES:
-        raise LabDataError(f"unknown test type {kind!r} for {str(path)!r}: use "
-                           f"{', '.join(TEST_TYPES)}")
     if fmt is None:
         fmt = "csv" if path.suffix.lower() == ".csv" else "kfs"
     if fmt not in FORMATS:
-        raise LabDataError(f"unknown format {fmt!r} for {str(path)!r}: use kfs or csv")
+        raise LabDataError(f"unknown format {fmt!r} for {str(path)!r}: use "
+                           f"{', '.join(FORMATS)}")
+    if kind is None:
+        kind = "oedometric" if fmt == "kfs-oedometer" else "drained"
+    if kind not in TEST_TYPES:
+        raise LabDataError(f"unknown test type {kind!r} for {str(path)!r}: use "
+                           f"{', '.join(TEST_TYPES)}")
+    if fmt == "kfs-oedometer" and kind != "oedometric":
+        raise LabDataError(f"test type {kind!r} is not allowed for the kfs-oedometer file "
+                           f"{str(path)!r}: its type is oedometric")
     lines = _read_lines(path)
     header, delim, table = _table(path, lines, fmt)
-    if fmt == "kfs":
+    if fmt == "kfs-oedometer":
+        if columns is not None:
+            raise LabDataError(f"--columns does not apply to the kfs-oedometer file "
+                               f"{str(path)!r} (fixed columns); use --format csv for another "
+                               "layout")
+        if table.shape[1] != 3:
+            raise LabDataError(f"test file {str(path)!r} is not in the kfs-oedometer format: "
+                               f"{table.shape[1]} columns, expected 3 (sigma1 [kPa], eps1 [%], "
+                               "void ratio)")
+        mapping = dict(KFS_OEDOMETER_COLUMNS)
+        strain_u, stress_u = parse_units(units) if units is not None else KFS_UNITS
+        names = None
+    elif fmt == "kfs":
         if columns is not None:
             raise LabDataError(f"--columns does not apply to the kfs file {str(path)!r} (fixed "
                                "columns); use --format csv for another layout")
@@ -332,7 +369,13 @@ def read_test(path, fmt: str | None = None, kind: str = "drained",
     data = {}
     for key, col in mapping.items():
         v = _column(path, table, names, key, col)
-        data[key] = v * (fs if key in ("eps_a", "eps_v") else fp if key in ("q", "p") else 1.0)
+        data[key] = v * (fs if key in ("eps_a", "eps_v") else
+                         fp if key in ("q", "p", "sigma_v") else 1.0)
+    if kind == "oedometric" and "sigma_v" not in data:
+        raise LabDataError(f"test file {str(path)!r} (oedometric): oedometric tests are now "
+                           "controlled and compared by the vertical stress, not by p: use "
+                           "--format kfs-oedometer or map a sigma_v column (--columns "
+                           "sigma_v=N,e=M)")
     for req in REQUIRED[kind]:
         alts = req if isinstance(req, tuple) else (req,)
         if not any(a in data for a in alts):
@@ -341,6 +384,8 @@ def read_test(path, fmt: str | None = None, kind: str = "drained",
     if kind == "oedometric" and "eps_v" not in data and "eps_a" in data:
         data["eps_v"] = data["eps_a"].copy()  # no lateral strain
     meta = {"format": fmt, "units": (strain_u, stress_u), "columns": dict(mapping)}
+    if kind == "oedometric":
+        return _oedometric_test(path, data, e0, name, meta)
     # e0: the file's first void ratio, else the caller's
     if "e" in data:
         e_first = float(data["e"][0])
@@ -381,6 +426,59 @@ def read_test(path, fmt: str | None = None, kind: str = "drained",
                    eps_v=data.get("eps_v"), e=data.get("e"), p0=p0_val, e0=e0_val, meta=meta)
 
 
+def oedometer_branches(sigma_v: np.ndarray) -> np.ndarray:
+    """The branch of each reading of an oedometric record: 1 (first loading), 2
+    (unloading), 3 (reloading), ...; a new branch starts where sigma_v turns (repeated
+    readings stay on the branch they end)."""
+    sv = np.asarray(sigma_v, dtype=np.float64)
+    branch = np.ones(len(sv), dtype=np.int64)
+    k, sign = 1, 1.0
+    for i in range(1, len(sv)):
+        d = sv[i] - sv[i - 1]
+        if d != 0.0 and np.sign(d) != sign:
+            k, sign = k + 1, float(np.sign(d))
+        branch[i] = k
+    return branch
+
+
+def _oedometric_test(path: Path, data: dict, e0: float | None, name: str | None,
+                     meta: dict) -> LabTest:
+    """An oedometric test: branches, the start at SIGMA_START, e there (the model's e0)."""
+    from h3d_fenicsx.point.oedometer import SIGMA_START
+
+    sv = data["sigma_v"]
+    if np.any(sv < 0.0):
+        i = int(np.flatnonzero(sv < 0.0)[0])
+        raise LabDataError(f"test file {str(path)!r}: sigma_v = {sv[i]:g} Pa in reading {i + 1} "
+                           "is not allowed: vertical stresses are >= 0 (compression positive)")
+    for key in ("eps_a", "eps_v"):
+        if key in data:
+            data[key] = data[key] - data[key][0]
+    if "eps_a" in data and "eps_v" not in data:
+        data["eps_v"] = data["eps_a"]  # the ring: no lateral strain
+    if "e" not in data:
+        if e0 is None:
+            raise LabDataError(f"test file {str(path)!r}: e0 is not given (no void-ratio column; "
+                               "give --e0 or e0 in a manifest)")
+        data["e"] = e0 - (1.0 + e0) * data["eps_v"]
+    e = data["e"]
+    if not np.all(e > 0.0):
+        raise LabDataError(f"test file {str(path)!r}: a void ratio <= 0 in the readings")
+    branch = oedometer_branches(sv)
+    first = branch == 1
+    if not (sv[first].min() <= SIGMA_START <= sv[first].max()):
+        raise LabDataError(f"test file {str(path)!r}: its first loading branch "
+                           f"({sv[first].min() / 1e3:g}-{sv[first].max() / 1e3:g} kPa) does not "
+                           f"pass sigma_v = {SIGMA_START / 1e3:g} kPa, the start of the comparison")
+    order = np.argsort(sv[first], kind="stable")
+    e_start = float(np.interp(SIGMA_START, sv[first][order], e[first][order]))
+    meta.update(e0_from="file" if "e" in meta["columns"] else "given", p0_from="start",
+                e_first=float(e[0]))
+    return LabTest(name=name or path.stem, kind="oedometric", path=str(path),
+                   eps_a=data.get("eps_a"), q=None, p=None, eps_v=data.get("eps_v"), e=e,
+                   p0=SIGMA_START, e0=e_start, meta=meta, sigma_v=sv, branch=branch)
+
+
 # --------------------------------------------------------------------------------------
 # The manifest
 # --------------------------------------------------------------------------------------
@@ -397,7 +495,7 @@ def read_manifest(path, defaults: Mapping | None = None) -> list[LabTest]:
         [[test]]
         file = "TMD2.dat"
         type = "drained"          # drained | undrained | oedometric | isotropic
-        format = "kfs"            # kfs | csv (default from the suffix)
+        format = "kfs"            # kfs | kfs-oedometer | csv (default from the suffix)
         columns = "eps_a=1,eps_v=2,q=6,p=7"   # csv only
         units = "percent,kPa"
         p0_kPa = 100.0            # if the file has no p column
@@ -438,7 +536,7 @@ def read_manifest(path, defaults: Mapping | None = None) -> list[LabTest]:
                                    f"{ent[key]!r} is not a number")
         p0 = opts.get("p0_kPa")
         out.append(read_test(path.parent / str(ent["file"]), fmt=opts.get("format"),
-                             kind=opts.get("type", "drained"), columns=opts.get("columns"),
+                             kind=opts.get("type"), columns=opts.get("columns"),
                              units=opts.get("units"),
                              p0=None if p0 is None else 1e3 * float(p0), e0=opts.get("e0"),
                              name=opts.get("name")))

@@ -42,7 +42,8 @@ from h3d_fenicsx.point.driver import (
 )
 from h3d_fenicsx.point.laboratory import isotropic_compression
 
-__all__ = ["SIGMA_START", "START_MODES", "OedometerResults", "oedometric_sigma_v",
+__all__ = ["SIGMA_START", "START_MODES", "OedometerResults", "branch_changes",
+           "branch_curve", "oedometric_sigma_v",
            "parse_sigma_v", "plot_oedometer"]
 
 #: Vertical stress (Pa) of the start of the comparison: below it the laboratory readings
@@ -108,6 +109,42 @@ class OedometerResults:
             for i in range(len(self.branch)):
                 f.write(",".join(f"{cols[k][i]:.17g}" for k in cols) + "\n")
         return path
+
+
+def branch_curve(x, y, branch, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The readings ``(x, y)`` of branch ``k``, led by the last reading of the branch before
+    it (the turning point, which belongs to both)."""
+    x, y, b = (np.asarray(v) for v in (x, y, branch))
+    idx = np.flatnonzero(b == k)
+    before = np.flatnonzero(b == k - 1)
+    if len(before):
+        idx = np.r_[before[-1], idx]
+    return x[idx], y[idx]
+
+
+def branch_changes(sigma_v_kpa, e, branch, low: float = 25.0, high: float = 400.0
+                   ) -> tuple[float, float, float]:
+    """The oedometer's measures of a record with branches (laboratory or model).
+
+    Returns:
+        ``(de_load, de_unload, recovered)``: the fall of e from ``low`` to ``high`` kPa on
+        the first loading branch, its rise from ``high`` back to ``low`` on the first
+        unloading branch (NaN without one), and their ratio, the recovered fraction; the
+        void ratio is interpolated linearly in the readings (NaN outside them).
+    """
+    sv, e, b = (np.asarray(v, dtype=np.float64) for v in (sigma_v_kpa, e, branch))
+    first = int(b[b > 0].min()) if np.any(b > 0) else 1
+
+    def at(k: int, s: float) -> float:
+        x, y = branch_curve(sv, e, b, k)
+        if len(x) < 2 or not (x.min() - 1e-9 <= s <= x.max() + 1e-9):
+            return math.nan
+        order = np.argsort(x, kind="stable")
+        return float(np.interp(s, x[order], y[order]))
+
+    de_load = at(first, low) - at(first, high)
+    de_unload = at(first + 1, low) - at(first + 1, high)
+    return de_load, de_unload, de_unload / de_load if de_load else math.nan
 
 
 def plot_oedometer(runs: Sequence[OedometerResults], path, labels: Sequence[str] | None = None,
@@ -189,7 +226,7 @@ def oedometric_sigma_v(material: Material, sigma_v: Sequence[float],
         material: Any :class:`Material`, from its unloaded state.
         sigma_v: Targets of the branches (Pa, compression positive, each > 0), e.g.
             ``(400e3, 25e3, 400e3)`` for loading, unloading and reloading after the
-            start; consecutive targets must differ.
+            start (empty: the start only); consecutive targets must differ.
         sigma_start: Vertical stress of the start (Pa), > 0.
         start: ``"oedometric"`` (K0 start from the unloaded state) or ``"isotropic"``.
         d_ln_sigma: Largest step in ln sigma_v on the branches, in (0, 1].
@@ -208,8 +245,6 @@ def oedometric_sigma_v(material: Material, sigma_v: Sequence[float],
     a = _check_axis(axis)
     sigma_start = _check_positive("sigma_start", sigma_start, " Pa")
     targets = tuple(_check_positive("sigma_v", s, " Pa") for s in sigma_v)
-    if not targets:
-        raise DriverError("sigma_v is empty: give at least one target of the vertical stress")
     for s0, s1 in zip((sigma_start, *targets), targets, strict=False):
         if s0 == s1:
             raise DriverError(f"sigma_v = {s1!r} Pa repeats the previous value: each branch "

@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Fit 3D-H parameters to laboratory tests (weighted least squares of q and "
                     "eps_v against eps_a for drained, q and p for undrained triaxial tests, eps_v "
-                    "against p for oedometric and isotropic compression).",
+                    "against p for isotropic compression, the void ratio against the vertical "
+                    "stress on each branch for oedometric tests).",
         epilog="Strains are fractions after unit conversion (--eps-range 0:0.20 = 0 to 20 %% "
                "axial strain); stresses in the file's unit (--units), --p0 in kPa. A .toml "
                "TEST_FILE is a manifest: [[test]] tables with file, type, format, columns, "
@@ -104,15 +105,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="axial-strain range of the readings used, as fractions of the converted "
                         "strain (0:0.20 = 0 to 20 %%; default 0:0.20)")
     p.add_argument("--format", choices=labdata.FORMATS, default=None,
-                   help="file format (default: csv for .csv files, else kfs)")
+                   help="file format (default: csv for .csv files, else kfs; kfs-oedometer: "
+                        "the oedometric tests of the KFS database, sigma1 kPa, eps1 %%, void "
+                        "ratio, of type oedometric)")
     p.add_argument("--columns", default=None, metavar="Q=COL,...",
                    help="csv: quantity=column (1-based number or header name) for eps_a, eps_v, "
-                        "q, p, e, e.g. eps_a=1,eps_v=2,q=6")
+                        "q, p, e, sigma_v (oedometric), e.g. eps_a=1,eps_v=2,q=6")
     p.add_argument("--units", default=None, metavar="STRAIN,STRESS",
                    help="units of the file: strain percent|permille|fraction, stress Pa|kPa|MPa "
                         "(default percent,kPa)")
     p.add_argument("--type", action="append", default=None, choices=labdata.TEST_TYPES,
-                   help="test type: once for all files or once per file (default drained)")
+                   help="test type: once for all files or once per file (default drained; "
+                        "oedometric for --format kfs-oedometer). An oedometric test is run "
+                        "and compared by the vertical stress: from 25 kPa (the model's e0 "
+                        "gives the laboratory e there after a K0 start), e at the readings' "
+                        "sigma_v on each branch (loading, unloading to 25 kPa, reloading); a "
+                        "csv file maps its columns with --columns sigma_v=N,e=M (or eps_a)"),
     p.add_argument("--p0", action="append", type=float, default=None, metavar="KPA",
                    help="starting pressure in kPa for files without a p column (once, or once per "
                         "file)")
@@ -198,11 +206,11 @@ def load_tests(args: argparse.Namespace) -> list[LabTest]:
     for f, kind, p0, e0 in zip(files, types, p0s, e0s, strict=True):
         if f.lower().endswith(".toml"):
             defaults = {"format": args.format, "columns": args.columns, "units": args.units,
-                        "type": kind or "drained", "p0_kPa": p0, "e0": e0}
+                        "type": kind, "p0_kPa": p0, "e0": e0}
             tests.extend(labdata.read_manifest(f, {k: v for k, v in defaults.items()
                                                    if v is not None}))
         else:
-            tests.append(labdata.read_test(f, fmt=args.format, kind=kind or "drained",
+            tests.append(labdata.read_test(f, fmt=args.format, kind=kind,
                                            columns=args.columns, units=args.units,
                                            p0=None if p0 is None else 1e3 * p0, e0=e0))
     # equal names (files of the same stem in different folders): number them, for the figures
