@@ -199,7 +199,7 @@ def test_model_e0_gives_the_laboratory_void_ratio_after_compression():
 # -- other test types: the model's own curves give a zero objective ---------------------------
 
 
-@pytest.mark.parametrize("kind", ["undrained", "oedometric", "isotropic"])
+@pytest.mark.parametrize("kind", ["undrained", "isotropic"])  # oedometric: test_oedometer.py
 def test_other_test_types_match_their_own_model_curves(kind):
     params = syn.true_parameters("axisym:8x8+sym")
     p0, e_lab = 150e3, 0.75

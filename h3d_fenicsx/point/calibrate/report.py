@@ -245,7 +245,13 @@ def write_report_md(result: CalibrationResult, path, command: str | None = None)
           "| test | p0 kPa | e0 lab | e0 model | " + " | ".join(f"q {s} %" for s in strains)
           + " | mean q | " + " | ".join(f"ev {s} %" for s in strains) + " | mean ev | F_i |",
           "|" + "---|" * (4 + 2 * len(strains) + 3)]
+    oedometric: list[str] = []
     for t, run, e in zip(result.tests, result.runs, result.errors, strict=True):
+        if t.kind == "oedometric":
+            oedometric.append(f"| {t.name} | {t.e0:.4f} | {run.get('e0_model', math.nan):.4f} | "
+                              f"{e['de_load_lab']:.4f} | {e['de_load_model']:.4f} | "
+                              f"{e['de_load_ratio']:.2f} | {e['recovered_lab']:.2f} | "
+                              f"{e['recovered_model']:.2f} | {e['objective']:.5f} |")
         if t.kind not in ("drained", "undrained"):
             L.append(f"| {t.name} ({t.kind}) | {t.p0 / 1e3:.0f} | {t.e0:.3f} | "
                      f"{run.get('e0_model', math.nan):.4f} | " + " | ".join("" for _ in strains)
@@ -261,6 +267,12 @@ def write_report_md(result: CalibrationResult, path, command: str | None = None)
           + f" | **{_pc(ov.get('mean_err_q'), 1)}** | "
           + " | ".join(_pc(ov.get(f"err_ev_{s}"), 2) for s in strains)
           + f" | **{_pc(ov.get('mean_err_ev'), 2)}** | {result.objective:.5f} |", ""]
+    if oedometric:
+        L += ["Oedometric tests (by the vertical stress, from 25 kPa): the fall of e from 25 "
+              "to 400 kPa on first loading, laboratory and model, their ratio, and the "
+              "fraction of it recovered on unloading to 25 kPa.", "",
+              "| test | e lab (25 kPa) | e0 model | de lab | de model | model/lab | recovered "
+              "lab | recovered model | F_i |", "|" + "---|" * 9, *oedometric, ""]
     L += [f"Overall: mean error of q {_pc(ov.get('mean_err_q'), 1)} % of the peak (worst test "
           f"{_pc(ov.get('max_mean_err_q'), 1)} %), of eps_v {_pc(ov.get('mean_err_ev'), 2)} % "
           f"(worst {_pc(ov.get('max_mean_err_ev'), 2)} %); RMS over the curves: q "
@@ -360,6 +372,8 @@ def plot_test(result: CalibrationResult, i: int, path) -> Path:
         for a in ax:
             a.axvspan(100 * result.options.eps_range[1], max(100 * t.eps_a.max(), 1e-9),
                       color="0.9", zorder=0)
+    elif t.kind == "oedometric":
+        _plot_oedometric(ax, t, tg, ((c, mod_kw), (cc, chk_kw)), lab_kw, used_kw)
     else:
         ax[0].semilogx(t.p / 1e3, 100 * t.eps_v, **lab_kw)
         ax[1].semilogx(t.p / 1e3, t.e, **lab_kw)
@@ -383,6 +397,24 @@ def plot_test(result: CalibrationResult, i: int, path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _plot_oedometric(ax, t, tg, curves, lab_kw, used_kw) -> None:
+    """An oedometric test: e against sigma_v (log axis), eps_a against sigma_v."""
+    ax[0].semilogx(t.sigma_v / 1e3, t.e, **lab_kw)
+    ax[0].semilogx(tg.x / 1e3, tg.values["e"], **used_kw)
+    ax[1].plot(t.sigma_v / 1e3, 100 * t.eps_a, **lab_kw)
+    for cur, kw in curves:
+        if cur is None or "sigma_v" not in cur:
+            continue
+        keep = cur["branch"] > 0
+        ax[0].semilogx(cur["sigma_v"][keep] / 1e3, cur["e"][keep], **kw)
+        ax[1].plot(cur["sigma_v"] / 1e3, 100 * cur["eps_a"], **kw)
+    ax[0].set(xlabel="vertical stress sigma_v (kPa)", ylabel="void ratio e")
+    ax[1].set(xlabel="vertical stress sigma_v (kPa)",
+              ylabel="axial strain (%) [model: from its unloaded state]")
+    ax[1].invert_yaxis()
+    ax[2].axis("off")
 
 
 def write_outputs(result: CalibrationResult, out, command: str | None = None,

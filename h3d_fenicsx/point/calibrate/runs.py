@@ -40,7 +40,11 @@ class RunSpec:
         eps_start: Axial strain of the first, finer part of the run (0: none).
         orientations: Orientation set of the run.
         axisymmetric: Use the axisymmetric fast path (``axisym:`` sets only).
-        n_iso: Stress increments of the isotropic compression to p0.
+        n_iso: Stress increments of the isotropic compression to p0 (oedometric: of
+            the K0 start to p0, the start's vertical stress).
+        sigma_v: Oedometric tests: the vertical stresses (Pa) of the branches after the
+            start (loading, unloading to at least p0, reloading), else empty.
+        d_ln_sigma: Oedometric tests: the largest step in ln sigma_v.
     """
 
     name: str
@@ -55,6 +59,8 @@ class RunSpec:
     orientations: str
     axisymmetric: bool
     n_iso: int = N_ISO
+    sigma_v: tuple[float, ...] = ()
+    d_ln_sigma: float = 0.05
 
 
 def _to_model_strain(eps: float, measure: str) -> float:
@@ -87,7 +93,23 @@ def run_spec(target: Target, opts: ObjectiveOptions, settings: FitSettings,
     else:
         eps_max, p_max, e_start = 0.0, float(target.x_max), 0.0
     return RunSpec(t.name, t.kind, float(t.p0), float(t.e0), float(eps_max), p_max,
-                   float(d_eps), float(d0), float(e_start), oset, axi, settings.n_iso)
+                   float(d_eps), float(d0), float(e_start), oset, axi, settings.n_iso,
+                   oedometer_targets(t) if t.kind == "oedometric" else ())
+
+
+def oedometer_targets(test) -> tuple[float, ...]:
+    """The branch ends of an oedometric test (Pa) after its start at ``test.p0``: the
+    largest sigma_v of a loading branch, the smallest of an unloading one but not below
+    the start (unloading stops at 25 kPa, where the sand's stiffness is still finite)."""
+    out: list[float] = []
+    for k in np.unique(test.branch):
+        sv = test.sigma_v[test.branch == k]
+        loading = k % 2 == 1
+        end = float(sv.max()) if loading else max(float(sv.min()), test.p0)
+        if (loading and end > (out[-1] if out else test.p0)) or (not loading and out
+                                                                 and end < out[-1]):
+            out.append(end)
+    return tuple(out)
 
 
 def _worker_init() -> None:
@@ -105,8 +127,22 @@ class _DomainError(Exception):
     pass
 
 
+def start_run(material, spec: RunSpec, options=None):
+    """The start of a test's run from the unloaded state: the isotropic compression to
+    p0, or for an oedometric test the K0 start to the vertical stress p0 (its
+    ``results`` record, with ``.e``, ``.state``, ``.end_strain`` and ``.meta``)."""
+    from h3d_fenicsx.point.laboratory import isotropic_compression
+    from h3d_fenicsx.point.oedometer import oedometric_sigma_v
+
+    if spec.kind == "oedometric":
+        return oedometric_sigma_v(material, (), sigma_start=spec.p0, n_start=spec.n_iso,
+                                  options=options).results
+    return isotropic_compression(material, spec.p0, spec.n_iso, options=options)
+
+
 def model_e0(params: H3DParameters, spec: RunSpec, options=None):
-    """The model's initial e0 whose void ratio after isotropic compression to p0 is e_lab.
+    """The model's initial e0 whose void ratio after isotropic compression to p0 is e_lab
+    (oedometric tests: after the K0 start to the vertical stress p0, :func:`start_run`).
 
     A scalar root find on ``g(e0) = e_after(e0) - e_lab`` in the domain of eq. (20),
     [E0_MIN, E0_MAX]: ``e_after`` is the model's void ratio after its isotropic
@@ -124,7 +160,7 @@ def model_e0(params: H3DParameters, spec: RunSpec, options=None):
     """
     from scipy.optimize import brentq
 
-    from h3d_fenicsx.point.laboratory import isotropic_compression, make_h3d_material
+    from h3d_fenicsx.point.laboratory import make_h3d_material
 
     cache: dict[float, tuple] = {}
 
@@ -132,7 +168,7 @@ def model_e0(params: H3DParameters, spec: RunSpec, options=None):
         e0 = float(e0)
         if e0 not in cache:
             m = make_h3d_material(params.with_overrides(e0=e0))
-            res = isotropic_compression(m, spec.p0, spec.n_iso, options=options)
+            res = start_run(m, spec, options)
             if "failed" in res.meta:
                 raise RuntimeError(f"test {spec.name}: isotropic compression to {spec.p0:g} Pa "
                                    f"failed: {res.meta['failed']}")
@@ -212,7 +248,7 @@ def simulate(spec: RunSpec, param_dict: dict) -> dict:
             domain = str(exc)
             e0m = E0_MAX if "above" in domain else E0_MIN
             material = dr.make_h3d_material(params.with_overrides(e0=e0m))
-            iso = dr.isotropic_compression(material, spec.p0, spec.n_iso, options=opt)
+            iso = start_run(material, spec, opt)
         failed = iso.meta.get("failed")
         if spec.kind in ("drained", "undrained"):
             fn = dr.drained_triaxial if spec.kind == "drained" else dr.undrained_triaxial
@@ -235,17 +271,17 @@ def simulate(spec: RunSpec, param_dict: dict) -> dict:
                                            options=opt, strain=iso.end_strain)
             failed = res.meta.get("failed")
             out = dict(eps_a=res.eps_a, q=res.q, p=res.p, eps_v=res.eps_v, e=res.e)
-        else:  # oedometric: chunks of 1 % until p_max is passed (at most 40 %)
-            parts, state, strain = [], iso.state, iso.end_strain
-            for _ in range(40):
-                res = dr.oedometric_compression(material, state, 0.01, spec.d_eps, options=opt,
-                                                strain=strain)
-                parts.append(res)
-                state, strain = res.state, res.end_strain
-                failed = res.meta.get("failed")
-                if failed or res.p[-1] >= spec.p_max:
-                    break
-            out = _join(parts)
+        else:  # oedometric, by sigma_v: the start again (deterministic), then the branches
+            from h3d_fenicsx.point.oedometer import oedometric_sigma_v
+
+            material = dr.make_h3d_material(params.with_overrides(e0=e0m))
+            oed = oedometric_sigma_v(material, spec.sigma_v, sigma_start=spec.p0,
+                                     d_ln_sigma=spec.d_ln_sigma, n_start=spec.n_iso,
+                                     options=opt)
+            res = oed.results
+            failed = res.meta.get("failed")
+            out = dict(eps_a=res.eps_a, q=res.q, p=res.p, eps_v=res.eps_v, e=res.e,
+                       sigma_v=1e3 * oed.sigma_v_kpa, branch=oed.branch.astype(np.float64))
         out = {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
         out.update(e0_model=float(e0m), domain=domain, failed=failed, error=None,
                    wall_s=time.perf_counter() - t0)

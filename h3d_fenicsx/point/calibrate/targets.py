@@ -88,6 +88,7 @@ class Target:
         x_peak: Loading variable at the peak of q (triaxial tests).
         x_max: Largest loading variable of the kept readings.
         eps_hi: Upper end of the strain range (triaxial tests).
+        branch: Branch of each kept reading (oedometric tests), else None.
     """
 
     test: LabTest
@@ -100,6 +101,7 @@ class Target:
     x_peak: float
     x_max: float
     eps_hi: float = math.inf
+    branch: np.ndarray | None = None
 
     @property
     def n_residuals(self) -> int:
@@ -125,6 +127,8 @@ def prepare_target(test: LabTest, opts: ObjectiveOptions) -> Target:
         CalibrationError: no reading of the test inside the strain range.
     """
     kind = test.kind
+    if kind == "oedometric":
+        return _oedometric_target(test, opts)
     triaxial = kind in ("drained", "undrained")
     lo, hi = opts.eps_range
     xall = test.eps_a if triaxial else test.p
@@ -191,3 +195,38 @@ def prepare_target(test: LabTest, opts: ObjectiveOptions) -> Target:
     return Target(test=test, x=x, weights=weights, values=values, scales=scales,
                   factors=factors, softening=softening, x_peak=x_peak, x_max=x_max,
                   eps_hi=hi)
+
+
+def _oedometric_target(test: LabTest, opts: ObjectiveOptions) -> Target:
+    """The readings of an oedometric test: e at the readings' sigma_v on every branch, from
+    the start (25 kPa) on; per branch trapezoid weights in ln sigma_v, each branch by its
+    share of the whole ln sigma_v range; e normalised by the loading fall of e from the
+    start to the largest sigma_v (so 1 = a miss by the whole measured compression)."""
+    from h3d_fenicsx.point.oedometer import branch_curve
+
+    sv, b = test.sigma_v, test.branch
+    keep = np.flatnonzero(sv >= test.p0 * (1.0 - 1e-9))
+    if len(keep) < 2:
+        raise CalibrationError(f"test {test.name} ({test.path}): fewer than two readings at "
+                               f"sigma_v >= {test.p0 / 1e3:g} kPa")
+    weights = np.zeros(len(keep))
+    for k in np.unique(b[keep]):
+        m = b[keep] == k
+        x = np.log(sv[keep][m])
+        xs, _ = branch_curve(sv, sv, b, int(k))
+        ends = np.log(np.clip([xs.min(), xs.max()], test.p0, None))
+        lo_, hi_ = float(min(ends)), float(max(ends))
+        order = np.argsort(x, kind="stable")
+        w = np.zeros(len(x))
+        w[order] = _trapezoid_weights(x[order], lo_, hi_) * (hi_ - lo_)
+        weights[m] = w
+    if not weights.sum() > 0.0:
+        weights[:] = 1.0
+    weights /= weights.sum()
+    e = test.e[keep]
+    x_max = float(np.max(sv[keep]))
+    e_top = float(np.min(test.e[b == 1]))
+    scale = max(test.e0 - e_top, 1e-4)
+    return Target(test=test, x=sv[keep], weights=weights, values={"e": e},
+                  scales={"e": scale}, factors={"e": np.full(len(keep), opts.w_ev)},
+                  softening=False, x_peak=math.nan, x_max=x_max, branch=b[keep])
