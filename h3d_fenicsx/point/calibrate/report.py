@@ -389,9 +389,14 @@ def plot_test(result: CalibrationResult, i: int, path) -> Path:
         a.grid(True, alpha=0.3)
     ax[0].legend(fontsize=7)
     e = result.errors[i]
-    fig.suptitle(f"{t.name}: {t.kind}, p0 = {t.p0 / 1e3:.0f} kPa, e0 = {t.e0:.3f}; mean error q "
-                 f"{_pc(e.get('mean_err_q'), 1)} % of peak, eps_v {_pc(e.get('mean_err_ev'), 2)} %",
-                 fontsize=10)
+    if t.kind == "oedometric":
+        what = (f"sigma_v from {t.p0 / 1e3:.0f} kPa, e there {t.e0:.4f}; fall of e to 400 kPa "
+                f"model/lab {e['de_load_ratio']:.2f}, recovered on unloading model "
+                f"{e['recovered_model']:.2f}, lab {e['recovered_lab']:.2f}")
+    else:
+        what = (f"p0 = {t.p0 / 1e3:.0f} kPa, e0 = {t.e0:.3f}; mean error q "
+                f"{_pc(e.get('mean_err_q'), 1)} % of peak, eps_v {_pc(e.get('mean_err_ev'), 2)} %")
+    fig.suptitle(f"{t.name}: {t.kind}, {what}", fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=100)
