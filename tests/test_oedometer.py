@@ -162,12 +162,12 @@ def test_malformed_oedometer_file_is_one_line(tmp_path, body, message):
         labdata.read_test(f, fmt="kfs-oedometer")
 
 
-def _calibrate(argv, tmp_path, capsys):
+def _calibrate(argv, tmp_path, capsys, plots=False):
     pytest.importorskip("scipy")
     from h3d_fenicsx.point.calibrate import cli
 
-    code = cli.main([*argv, "--fit", "phi_g", "--out", str(tmp_path / "out"), "--no-plots",
-                     "--quiet"])
+    code = cli.main([*argv, "--fit", "phi_g", "--out", str(tmp_path / "out"), "--quiet",
+                     *([] if plots else ["--no-plots"])])
     return code, capsys.readouterr().err.strip().splitlines()
 
 
@@ -256,3 +256,31 @@ def test_objective_zero_on_the_model_own_curve(kfs_params, tmp_path):
     assert np.sum(r2 * r2) > 1e-3
     errs = cal.test_errors(tg, cur)
     assert errs["de_load_ratio"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_calibrate_runs_an_oedometric_test_end_to_end(tmp_path, capsys):
+    """h3d-calibrate on OE12 (one evaluation): the report gives the oedometer's measures,
+    the laboratory's those of the data's README."""
+    code, err = _calibrate([str(DATA / "OE12.dat"), "--format", "kfs-oedometer", "--params",
+                            str(KFS), "--orientations", FAST, "--max-evals", "1", "--no-check",
+                            "--jobs", "1"], tmp_path, capsys, plots=True)
+    assert code == 0, err
+    md = (tmp_path / "out" / "report.md").read_text()
+    (row,) = [ln for ln in md.splitlines() if ln.startswith("| OE12 |")]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert float(cells[3]) == pytest.approx(README["OE12"][1], abs=1e-4)  # de lab
+    assert float(cells[6]) == pytest.approx(README["OE12"][3], abs=0.01)  # recovered lab
+    assert 0.0 < float(cells[5]) < 2.0 and (tmp_path / "out" / "OE12.png").stat().st_size > 1000
+
+
+def test_cli_oedometric_h3d_reaches_the_targets(tmp_path):
+    from h3d_fenicsx.point import cli
+
+    out = tmp_path / "h3d"
+    assert cli.main(["oedometric", "--params", str(KFS), "--orientations", FAST, "--sigma-v",
+                     "25,200,50,200", "--out", str(out), "--no-png"]) == 0
+    d = np.genfromtxt(out.with_suffix(".csv"), delimiter=",", names=True)
+    ends = np.flatnonzero(np.r_[d["branch"][1:] != d["branch"][:-1], True])
+    np.testing.assert_allclose(d["sigma_v_kPa"][ends], [25, 200, 50, 200], rtol=1e-6)
+    assert np.max(np.abs(d["eps_a_pct"] - 100 * d["eps_v"])) < 1e-12  # the ring
+    assert np.all(d["K0"][ends[1:]] < 1.0) and d["K0"][ends[2]] > d["K0"][ends[1]]

@@ -2,7 +2,8 @@
 
 The driver core (:mod:`~h3d_fenicsx.point.driver`, with the triaxial step controls in
 :mod:`~h3d_fenicsx.point.controls`), the laboratory tests
-(:mod:`~h3d_fenicsx.point.laboratory`), staged and cyclic programmes
+(:mod:`~h3d_fenicsx.point.laboratory`), the oedometer controlled by the vertical stress
+(:mod:`~h3d_fenicsx.point.oedometer`), staged and cyclic programmes
 (:mod:`~h3d_fenicsx.point.paths`), plane strain (:mod:`~h3d_fenicsx.point.plane_strain`),
 many points at once (:mod:`~h3d_fenicsx.point.batch`) and the ``h3d-point`` command line
 (:mod:`~h3d_fenicsx.point.cli`, ``python -m h3d_fenicsx.point``). The calibration
@@ -20,6 +21,7 @@ __all__, __getattr__, __dir__ = exports(__name__, globals(), {
                                      "isotropic_compression", "isotropic_then_drained",
                                      "make_h3d_material", "mixed_path",
                                      "oedometric_compression", "undrained_triaxial"),
+    "h3d_fenicsx.point.oedometer": ("OedometerResults", "oedometric_sigma_v"),
     "h3d_fenicsx.point.paths": ("Stage", "cyclic_stages", "load_programme", "run_programme"),
     "h3d_fenicsx.point.plane_strain": ("plane_strain_biaxial", "presheared_state"),
     "h3d_fenicsx.point.batch": ("isotropic_states",),
