@@ -83,8 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="h3d-point",
         description="Material-point tests (compression positive, stresses in Pa). Every "
                     "test starts with an isotropic compression to --p0 ('mixed': unless "
-                    "--no-preload); writes PREFIX.csv (one row per step, full precision) "
-                    "and PREFIX.png.",
+                    "--no-preload; 'oedometric': its own start, see --sigma-v, in kPa); "
+                    "writes PREFIX.csv (one row per step, full precision) and PREFIX.png.",
         epilog=_AXISYM_HELP)
     p.add_argument("test", choices=TESTS,
                    help="the test to run ('cyclic': triaxial cycles, see the cyclic options; "
@@ -99,7 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--poisson", type=float, default=0.25, help="elastic: Poisson ratio")
     p.add_argument("--p0", type=float, default=None,
                    help="confining / isotropic pressure in Pa (default 200e3; not oedometric)")
-    p.add_argument("--n-iso", type=int, default=20, help="stress increments to reach p0")
+    p.add_argument("--n-iso", type=int, default=20,
+                   help="stress increments to reach p0 (oedometric: of the start)")
     p.add_argument("--axis", default="x1",
                    help="loading axis: x1, x2 or x3 (axisym: orientation sets: x1 only)")
     p.add_argument("--eps-max", type=float, default=None,

@@ -10,7 +10,20 @@ What is compared (all in the laboratory convention, compression positive):
 
 * **drained** triaxial: q and the volumetric strain eps_v against the axial strain;
 * **undrained** triaxial: q and p against the axial strain;
-* **oedometric** and **isotropic** compression: eps_v (equivalently e) against p.
+* **isotropic** compression: eps_v (equivalently e) against p;
+* **oedometric** compression (``--format kfs-oedometer``, or a csv column mapped to
+  ``sigma_v``): the void ratio against the **vertical stress** sigma_v, the quantity an
+  oedometer controls and measures, at the readings of every branch (loading, unloading,
+  reloading) from 25 kPa on (below it the readings include the seating). The model run
+  (:func:`~h3d_fenicsx.point.oedometer.oedometric_sigma_v`) starts with a K0 compression
+  from its unloaded state to 25 kPa, from the model e0 whose void ratio there is the
+  laboratory's at 25 kPa on first loading (the root find below), then follows the test's
+  branches (unloading stops at 25 kPa, where the sand's stiffness is still finite) in
+  steps of at most 0.05 in ln sigma_v; the e residuals are divided by the test's fall of e
+  on first loading and weighted by the share of ln sigma_v each reading stands for. The
+  report gives the fall of e from 25 to 400 kPa, model over laboratory, and the fraction
+  of it recovered on unloading. The former p-based oedometric type is refused with a
+  one-line message.
 
 The model and the laboratory are put on the same footing as follows.
 
