@@ -174,6 +174,9 @@ def plot_oedometer(runs: Sequence[OedometerResults], path, labels: Sequence[str]
     ax[0].set(xlabel="vertical stress sigma_v (kPa)", ylabel="void ratio e",
               title="lines: model; circles: laboratory" if any(p is not None for p in lab)
               else None)
+    from matplotlib.ticker import NullFormatter
+
+    ax[0].xaxis.set_minor_formatter(NullFormatter())  # the decades only: no overlap
     ax[1].set(xlabel="vertical stress sigma_v (kPa)", ylabel="axial strain (%)")
     ax[1].invert_yaxis()
     ax[2].set(xlabel="vertical stress sigma_v (kPa)", ylabel="K0 = sigma_h / sigma_v")
