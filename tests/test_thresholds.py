@@ -336,7 +336,7 @@ def test_contact_at_the_band_edge(contact, event_mode, localisation, general):
     """The criterion is strict: at exactly ``-event_tol 2 r_g`` the contact is closed.
 
     Rule (h3d.py): open iff ``2 r_g - d < -event_tol 2 r_g``. With a band of 5534 ulps of
-    2 r_g (``EDGE_TOL``, 1e-12 to 4e-6) the edge is an overlap the state holds exactly:
+    2 r_g (``EDGE_TOL``, 1e-12 to within 4.2e-6) the edge is an overlap the state holds exactly:
     at the edge and one ulp inside it (1.8e-16 of 2 r_g) the contact is closed, one ulp
     beyond it open.
     """
