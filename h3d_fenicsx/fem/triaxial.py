@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 import shutil
 import time
@@ -41,17 +40,25 @@ from dolfinx import fem
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
+from h3d_fenicsx.fem.loading import (
+    SOLVE_TIMERS,
+    Checkpoints,
+    Fields,
+    HistoryCSV,
+    HistoryPlot,
+    LoadSteps,
+    WholeFunction,
+    restart_key,
+    run_loading,
+)
 from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
-from h3d_fenicsx.fem.solver import (
-    LoadStepper,
-    StepFailure,
-    StepSolver,
-    Timers,
-    load_step_checks,
-)
+from h3d_fenicsx.fem.run_control import RunInterrupted
+from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepSolver, Timers
 from h3d_fenicsx.law.material import Material
+
+__all__ = ["SOLVE_TIMERS", "RunInterrupted", "TriaxialSettings", "TriaxialSpecimen",
+           "run_triaxial"]
 
 
 @dataclasses.dataclass
@@ -96,8 +103,13 @@ class TriaxialSettings:
 
     def validate(self) -> None:
         """Raise ValueError naming any value out of range (before any work)."""
+        self.load_steps()
         checks = [
-            *load_step_checks(self),
+            (self.confining_pressure > 0 and math.isfinite(self.confining_pressure),
+             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
+            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
+            (self.quadrature_degree >= 1,
+             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
             (self.isotropic_steps >= 1, f"isotropic steps = {self.isotropic_steps} must be >= 1"),
             (self.platens in ("smooth", "rough"),
              f"platens = {self.platens!r} must be 'smooth' or 'rough'"),
@@ -112,16 +124,16 @@ class TriaxialSettings:
                 f"'python -m h3d_fenicsx.fem.mesh {self.mesh}' or use one of meshes/*.msh"
             )
 
+    def load_steps(self) -> LoadSteps:
+        """The stepping of the axial strain (validated)."""
+        return LoadSteps(final=self.final_axial_strain, first=self.axial_step,
+                         minimum=self.min_axial_step, maximum=self.max_axial_step,
+                         growth=self.step_growth, what="axial strain", parameter="eps_a")
 
-#: The timers of the solves (:class:`~h3d_fenicsx.fem.solver.StepSolver`): constitutive
-#: updates, assembly, and the linear solves with what else SNES does.
-SOLVE_TIMERS = ("constitutive", "assembly", "linear solve and other")
 
-HISTORY_COLUMNS = [
-    "step", "eps_a", "q", "p", "eps_v", "q_avg", "p_avg", "sigma_r_avg",
-    "newton_iterations", "d_eps_a", "attempts", "event_rounds", "events",
-    "reequilibration_cuts", "wall_s",
-]
+#: The specimen's history columns (:func:`~h3d_fenicsx.fem.loading.run_loading` adds the
+#: step's bookkeeping and the averages of the law's quantities).
+COLUMNS = ("eps_a", "q", "p", "eps_v", "q_avg", "p_avg", "sigma_r_avg")
 
 
 class TriaxialSpecimen:
@@ -264,22 +276,47 @@ class TriaxialSpecimen:
         vec = fem.assemble_vector(fem.form(v * self.operator.dx))
         return vec.array[: self.operator.n_owned_points].copy()
 
+    # -- the run (:class:`~h3d_fenicsx.fem.loading.Specimen`) ---------------------------
+    columns = COLUMNS
+
+    @property
+    def solver(self) -> StepSolver:
+        """The solver of the axial stage."""
+        return self.axial_solver
+
+    @property
+    def unknowns(self) -> fem.Function:
+        return self.u
+
+    def displacement(self) -> fem.Function:
+        return self.u
+
+    def checkpoint_parts(self, predictor: bool) -> WholeFunction:
+        return WholeFunction(self.V, "predictor" if predictor else "displacement")
+
+    def row(self, ref: dict) -> dict[str, float]:
+        """The history columns (compression positive) relative to the start of axial
+        loading ``ref``: ``q`` from the platen reaction, ``q_avg`` from the volume average."""
+        r = self.response()
+        p0 = self.settings.confining_pressure
+        sigma_a = -r["reaction_z"] / self.area
+        sigma_r_avg = -(r["s_xx"] + r["s_yy"]) / 2
+        sigma_a_avg = -r["s_zz"]
+        return {"eps_a": -(r["top_uz"] - ref["top_uz"]) / self.height, "q": sigma_a - p0,
+                "p": (sigma_a + 2 * p0) / 3, "eps_v": -(r["trace_eps"] - ref["trace_eps"]),
+                "q_avg": sigma_a_avg - sigma_r_avg,
+                "p_avg": (sigma_a_avg + 2 * sigma_r_avg) / 3, "sigma_r_avg": sigma_r_avg}
+
+    def progress(self, row: dict) -> str:
+        return (f"eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa  eps_v "
+                f"{100 * row['eps_v']:7.3f} %")
+
 
 #: Settings that a continued run must share with the checkpoint (the others, such as
 #: the final strain, the output cadence and the checkpoint cadence, may change).
 _RESTART_SETTINGS = ("confining_pressure", "axial_step", "min_axial_step", "max_axial_step",
                      "isotropic_steps", "degree", "quadrature_degree", "platens", "step_growth",
                      "rtol", "atol")
-
-
-def _restart_key(settings: TriaxialSettings, material: Material, comm) -> dict:
-    return {
-        "settings": {k: getattr(settings, k) for k in _RESTART_SETTINGS},
-        "material": json.loads(json.dumps(material.describe(), default=str)),
-        "state_layout": material.state_layout,
-        "n_ranks": comm.size,
-        "mesh_sha256": None,  # filled once the mesh file is known to exist
-    }
 
 
 def run_triaxial(
@@ -295,207 +332,86 @@ def run_triaxial(
     checkpoint_wall_s: float = 600.0,
     interrupt_at_step: int | None = None,
 ):
-    """Run the drained triaxial test and write its results.
+    """Run the drained triaxial test and write its results into ``settings.output``.
+
+    ``history.csv``, ``history.png``, ``fields.xdmf`` (if ``write_fields``), ``run.json``,
+    a copy of the mesh and ``checkpoint/`` (:func:`~h3d_fenicsx.fem.loading.run_loading`).
 
     Args:
         comm: MPI communicator.
         settings: The test settings (validated here, before the mesh is read).
         material: The law.
-        initial_state: A state ``[1, m]`` equilibrated with ``p0`` (e.g. from
-            a material-point isotropic compression); it is copied to every
-            point and the FE isotropic stage is skipped. ``None``: the FE
-            isotropic stage applies ``p0`` in ``isotropic_steps`` steps.
+        initial_state: A state ``[1, m]`` equilibrated with ``p0`` (e.g. from a
+            material-point isotropic compression), copied to every point; the FE
+            isotropic stage is then skipped. ``None``: the FE isotropic stage applies
+            ``p0`` in ``isotropic_steps`` steps.
         log: Progress printer (rank 0), default: silent.
         write_fields: Write XDMF fields.
         metadata: Extra sections for ``run.json``.
         restart: A results folder whose newest checkpoint the run continues from
             (:mod:`h3d_fenicsx.fem.checkpoint`); ``initial_state`` is then not used.
-        checkpoint_every: Write a checkpoint every N committed steps; None: every
-            ``checkpoint_wall_s`` seconds of wall time. One is always written at the end
-            (also after a failure or an interruption).
-        checkpoint_wall_s: See ``checkpoint_every``.
-        interrupt_at_step: Test hook: behave as if SIGTERM arrived during this step.
+        checkpoint_every, checkpoint_wall_s, interrupt_at_step: See
+            :class:`~h3d_fenicsx.fem.loading.Checkpoints` (``every``, ``wall_s``).
 
     Returns:
         ``(history, specimen, stepper)``; ``history`` maps column names to arrays.
 
     Raises:
         StepFailure: The run collapsed; the outputs so far are written.
-        RunInterrupted: SIGINT/SIGTERM (or the hook): stopped at a committed step.
+        RunInterrupted: SIGINT/SIGTERM/SIGUSR1 (or the hook): stopped at a committed step.
         CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
-    from h3d_fenicsx.fem import checkpoint as ckpt
-    from h3d_fenicsx.fem.output import (
-        FieldWriter,
-        HistoryWriter,
-        file_sha256,
-        plot_history,
-        write_metadata,
-    )
+    from h3d_fenicsx.fem.output import file_sha256
 
-    log = log or (lambda *a, **k: None)
     settings.validate()
     out = Path(settings.output)
-    key = _restart_key(settings, material, comm)
-    key["mesh_sha256"] = file_sha256(settings.mesh)
-    meta = None
-    if restart is not None:  # checked before the mesh is read
-        folder, meta = ckpt.open_checkpoint(restart, comm, key)
+    key = restart_key(settings, _RESTART_SETTINGS, material, comm,
+                      mesh_sha256=file_sha256(settings.mesh))
+    checkpoints = Checkpoints(out, restart, checkpoint_every, checkpoint_wall_s, key,
+                              interrupt_at_step)
+    meta = checkpoints.open(comm)  # checked before the mesh is read
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
     t_start = time.perf_counter()
     spec = TriaxialSpecimen(comm, settings, material)
-    op = spec.operator
+    _write_run_files(spec, key["mesh_sha256"], dict(metadata or {}, **(
+        {"restarted_from": {"folder": str(restart), "step": meta["step"]}} if meta else {})),
+        log)
     p0 = settings.confining_pressure
-    n_cells = spec.mesh.topology.index_map(3).size_global
-    log(f"mesh {settings.mesh}: {n_cells} cells, {spec.V.dofmap.index_map.size_global * 3} dofs, "
-        f"{comm.allreduce(op.n_owned_points)} quadrature points, {comm.size} rank(s)")
-    partition = ckpt.partition_fingerprint(spec.mesh)
-    mesh_copy = out / Path(settings.mesh).name
-    if comm.rank == 0 and mesh_copy.resolve() != Path(settings.mesh).resolve():
-        shutil.copyfile(settings.mesh, mesh_copy)  # the mesh used, beside the results
-    extra = dict(metadata or {})
-    if meta is not None:
-        extra["restarted_from"] = {"folder": str(restart), "step": meta["step"]}
-    write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
-                   material=material.describe(), mesh_sha256=key["mesh_sha256"],
-                   cells=n_cells, **extra)
-
-    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
     spec.pressure.value = p0
-    predictor = fem.Function(spec.V, name="predictor")
 
     def set_axial(t_a, t_b):
         spec.top_increment.value = -(t_b - t_a) * spec.height
         spec.pressure.value = p0
 
-    stepper = LoadStepper(spec.axial_solver, spec.u, set_axial, dt=settings.axial_step,
-                          dt_min=settings.min_axial_step,
-                          dt_max=settings.max_axial_step or settings.axial_step,
-                          grow=settings.step_growth, log=log)
-    if meta is None:
-        ref = _isotropic_stage(spec, settings, initial_state, log)
-        t0, first, rows, wall0 = 0.0, 1, [], 0.0
-    else:
-        ckpt.check_compatible(meta, {"partition": partition})
-        has_pred = bool(meta.get("predictor_dt"))
-        functions = {"displacement": spec.u} | ({"predictor": predictor} if has_pred else {})
-        ckpt.read_checkpoint(folder, comm, spec.mesh, functions, op)
-        if has_pred:
-            stepper.problem.previous = (predictor.x.array.copy(), meta["predictor_dt"])
-        ref, t0, first = meta["ref"], meta["t"], meta["step"] + 1
-        rows, wall0 = meta["history"], meta["history"][-1]["wall_s"]
-        stepper.dt, stepper.n_failures = meta["next_dt"], meta["n_failures"]
-        log(f"continuing from the checkpoint of step {meta['step']} in {folder} "
-            f"(axial strain {100 * rows[-1]['eps_a']:.4g} %)")
-    history = HistoryWriter(out / "history.csv", columns, comm, rows=rows)
-    # A continued run writes its fields into a file of its own (the file of a run that
-    # was killed may be left unreadable for appending): fields_restart1.xdmf, ...
-    name = "fields.xdmf"
-    if meta is not None:
-        n = 1
-        while comm.bcast((out / f"fields_restart{n}.xdmf").exists() if comm.rank == 0
-                         else None, root=0):
-            n += 1
-        name = f"fields_restart{n}.xdmf"
-    fields = FieldWriter(out / name, op, spec.u) if write_fields else None
-    if fields is not None:
-        fields.write(0.0 if meta is None else rows[-1]["eps_a"])
+    observers = [HistoryCSV(out / "history.csv"),
+                 *([Fields(out, settings.write_every)] if write_fields else []),
+                 HistoryPlot(out / "history.png", f"drained triaxial, p0 = {p0 / 1e3:g} kPa")]
+    run = run_loading(spec, set_axial, settings.load_steps(), checkpoints, observers,
+                      start=lambda: _isotropic_stage(spec, settings, initial_state, log),
+                      log=log, started=t_start)
+    return run.history, spec, run.stepper
 
-    def record(step) -> dict:
-        r = spec.response()
-        eps_a = -(r["top_uz"] - ref["top_uz"]) / spec.height
-        sigma_a = -r["reaction_z"] / spec.area
-        q = sigma_a - p0
-        sigma_r_avg = -(r["s_xx"] + r["s_yy"]) / 2
-        sigma_a_avg = -r["s_zz"]
-        row = {
-            "step": step.index if step else 0, "eps_a": eps_a, "q": q,
-            "p": (sigma_a + 2 * p0) / 3, "eps_v": -(r["trace_eps"] - ref["trace_eps"]),
-            "q_avg": sigma_a_avg - sigma_r_avg, "p_avg": (sigma_a_avg + 2 * sigma_r_avg) / 3,
-            "sigma_r_avg": sigma_r_avg,
-            "newton_iterations": step.iterations if step else 0,
-            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
-            "event_rounds": step.event_rounds if step else 0, "events": step.events if step else 0,
-            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
-            "wall_s": wall0 + time.perf_counter() - t_start,
-        }
-        for k, v in spec.quantity_averages().items():
-            row[f"avg_{k}"] = v
-        return row
 
-    if meta is None:
-        history.append(record(None))
-    final = settings.final_axial_strain
-    last = {"t": t0, "step": first - 1, "saved_step": first - 1,
-            "saved_wall": time.perf_counter()}
+def _write_run_files(spec: TriaxialSpecimen, mesh_sha256: str, extra: dict, log) -> None:
+    """Log the size of the model; write ``run.json`` and a copy of the mesh used."""
+    from h3d_fenicsx.fem.output import write_metadata
 
-    def save_checkpoint() -> Path:
-        t_ck = time.perf_counter()
-        counted = spec.timers.get("checkpoint", 0.0)
-        prev = stepper.problem.previous
-        if prev is not None:
-            predictor.x.array[:] = prev[0]
-        data = dict(key, partition=partition, t=last["t"], step=last["step"],
-                    next_dt=stepper.next_dt,
-                    n_failures=stepper.n_failures, predictor_dt=prev[1] if prev else None,
-                    ref=ref, history=history.rows)
-        functions = {"displacement": spec.u} | ({"predictor": predictor} if prev else {})
-        path, size = ckpt.write_checkpoint(out, comm, spec.mesh, functions, op, data)
-        last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
-        spec.timers["checkpoint"] = counted + time.perf_counter() - t_ck
-        log(f"checkpoint of step {last['step']} written to {path} ({size / 2**20:.1f} MiB, "
-            f"{time.perf_counter() - t_ck:.1f} s)")
-        return path
-
-    def on_step(step):
-        t_out = time.perf_counter()
-        row = record(step)
-        history.append(row)
-        last["t"], last["step"] = step.t, step.index
-        elapsed = time.perf_counter() - t_start
-        done = row["eps_a"] - rows[-1]["eps_a"] if rows else row["eps_a"]
-        eta = elapsed / max(done, 1e-12) * (final - row["eps_a"])
-        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa"
-            f"  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}"
-            f"  d_eps_a {step.dt:.2e}  events {step.events:4d}  wall {elapsed:7.1f} s"
-            f"  eta {eta:6.0f} s")
-        if fields is not None and settings.write_every and step.index % settings.write_every == 0:
-            fields.write(row["eps_a"])
-        spec.timers.add("output", time.perf_counter() - t_out)
-        checkpoint_or_stop(comm, stop, step.index, save_checkpoint, every=checkpoint_every,
-                           wall_s=checkpoint_wall_s,
-                           since_saved_s=time.perf_counter() - last["saved_wall"],
-                           interrupt_at_step=interrupt_at_step)
-
-    failure = None
-    # Setup without the solves of the isotropic stage (counted in their own timers).
-    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)
-    spec.timers.add("setup", time.perf_counter() - t_start - solving)
-    with StopRequest() as stop:
-        t_run = time.perf_counter()
-        try:
-            stepper.run(t0, final, on_step=on_step, first_index=first)
-        except (StepFailure, RunInterrupted) as exc:
-            failure = exc
-        finally:
-            spec.timers.add("load stepping", time.perf_counter() - t_run)
-            t_out = time.perf_counter()
-            if fields is not None:
-                fields.write_final(history.rows[-1]["eps_a"])
-                fields.close()
-            cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
-                    if c in history.columns}
-            if comm.rank == 0 and len(cols["eps_a"]) > 1:
-                plot_history(out / "history.png", cols,
-                             title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
-            spec.timers.add("output", time.perf_counter() - t_out)
-        if not isinstance(failure, RunInterrupted) and last["saved_step"] != last["step"]:
-            save_checkpoint()  # the end of the run (or its last committed step)
-    if failure is not None:
-        raise failure
-    return {c: history.column(c) for c in columns}, spec, stepper
+    comm, settings = spec.comm, spec.settings
+    out = Path(settings.output)
+    n_cells = spec.mesh.topology.index_map(3).size_global
+    if log is not None:
+        log(f"mesh {settings.mesh}: {n_cells} cells, "
+            f"{spec.V.dofmap.index_map.size_global * 3} dofs, "
+            f"{comm.allreduce(spec.operator.n_owned_points)} quadrature points, "
+            f"{comm.size} rank(s)")
+    mesh_copy = out / Path(settings.mesh).name
+    if comm.rank == 0 and mesh_copy.resolve() != Path(settings.mesh).resolve():
+        shutil.copyfile(settings.mesh, mesh_copy)  # the mesh used, beside the results
+    write_metadata(out / "run.json", comm, settings=dataclasses.asdict(settings),
+                   material=spec.material.describe(), mesh_sha256=mesh_sha256,
+                   cells=n_cells, **extra)
 
 
 def _isotropic_stage(spec: TriaxialSpecimen, settings: TriaxialSettings,
@@ -523,6 +439,7 @@ def _isotropic_stage(spec: TriaxialSpecimen, settings: TriaxialSettings,
         stepper.run(0.0, 1.0)
         spec.pressure.value = p0
     ref = spec.response()
-    log(f"isotropic stage done: mean stress {-(ref['s_xx'] + ref['s_yy'] + ref['s_zz']) / 3:.6g} Pa"
-        f" (target {p0:.6g} Pa)")
+    if log is not None:
+        mean = -(ref["s_xx"] + ref["s_yy"] + ref["s_zz"]) / 3
+        log(f"isotropic stage done: mean stress {mean:.6g} Pa (target {p0:.6g} Pa)")
     return ref
