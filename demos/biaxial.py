@@ -261,6 +261,26 @@ def pictures(spec, path: Path, title: str, band=None) -> None:
                      lines=lines)
 
 
+def quarter_pictures(out: Path, final: float):
+    """An observer of the run (:class:`h3d_fenicsx.fem.loading.Observer`): the maps at a
+    quarter, half and three quarters of the final strain (``fields_1.png`` ..
+    ``fields_3.png``), also across a restart (those passed before are not drawn again)."""
+    from h3d_fenicsx.fem.loading import Observer
+
+    class Pictures(Observer):
+        def start(self, run):
+            eps_a = run.rows[-1]["eps_a"]
+            self.next = sum(eps_a / final >= k / 4 - 1e-9 for k in (1, 2, 3))
+
+        def row(self, run, row, info):
+            while self.next < 3 and row["eps_a"] / final >= (self.next + 1) / 4 - 1e-9:
+                self.next += 1
+                pictures(run.specimen, out / f"fields_{self.next}.png",
+                         f"eps_a = {100 * row['eps_a']:.2f} %, q = {row['q'] / 1e3:.0f} kPa")
+
+    return Pictures()
+
+
 def measure(spec, args) -> tuple[dict, object]:
     """The band of the last committed state (h3d_fenicsx.fem.band)."""
     from h3d_fenicsx.fem.band import deviatoric_strain_cells, measure_band
@@ -305,11 +325,10 @@ def plot_curves(out: Path, history: dict, comm) -> None:
     plot_history(out / "history.png", history, title="plane-strain biaxial compression")
 
 
-def write_history(out: Path, history: dict, comm) -> None:
-    """``history.csv`` and ``force_displacement.csv`` (mm, N per m of thickness)."""
+def write_curve(out: Path, history: dict, comm) -> None:
+    """``force_displacement.csv`` (mm, N per m of thickness)."""
     from h3d_fenicsx.fem.biaxial import write_csv
 
-    write_csv(out / "history.csv", history, comm)
     fd = {"top_displacement_mm": 1e3 * history["top_displacement"],
           "force_N_per_m": history["force"], "eps_a": history["eps_a"], "q_Pa": history["q"]}
     write_csv(out / "force_displacement.csv", fd, comm)
@@ -333,7 +352,8 @@ def main(argv=None) -> int:
     from h3d_fenicsx.fem import biaxial
     from h3d_fenicsx.fem.checkpoint import CheckpointError
     from h3d_fenicsx.fem.initial_state import preloaded_states, zone_field
-    from h3d_fenicsx.fem.output import FieldWriter, file_sha256
+    from h3d_fenicsx.fem.loading import Fields, HistoryCSV
+    from h3d_fenicsx.fem.output import file_sha256
     from h3d_fenicsx.fem.run_control import RunInterrupted, continue_command
     from h3d_fenicsx.fem.solver import StepFailure
     from h3d_fenicsx.law.h3d import H3DMaterial
@@ -378,47 +398,9 @@ def main(argv=None) -> int:
         return states
 
     out = args.output
-    state = {"writer": None, "u": None, "rows": 0, "next_picture": 0, "fields": "fields.xdmf"}
-    if args.restart is not None:  # go on with the pictures and fields of the run continued
-        last_eps_a, error = None, None
-        if comm.rank == 0:
-            from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
-
-            try:
-                last_eps_a = load_meta(find_checkpoint(args.restart))["history"][-1]["eps_a"]
-            except (ValueError, KeyError, IndexError, TypeError) as exc:
-                error = f"cannot continue from {str(args.restart)!r}: {exc!r}"
-            n = 1
-            while (out / f"fields_restart{n}.xdmf").exists():
-                n += 1
-            state["fields"] = f"fields_restart{n}.xdmf"
-        last_eps_a, state["fields"], error = comm.bcast((last_eps_a, state["fields"], error))
-        if error is not None:
-            log(f"error: {error}")
-            return 2
-        state["next_picture"] = sum(last_eps_a / settings.final_axial_strain >= k / 4 - 1e-9
-                                    for k in (1, 2, 3))
     hook = os.environ.get("H3D_TEST_INTERRUPT_AT_STEP")  # test hook: as if SIGTERM came
-
-    def on_row(row, spec):
-        if state["writer"] is None:
-            state["u"] = spec.displacement()
-            state["writer"] = FieldWriter(out / state["fields"], spec.operator, state["u"])
-        state["rows"] += 1
-        step = int(row["step"])
-        if step == 0 or (args.write_every and step % args.write_every == 0):
-            write_fields(spec, row)
-        # pictures at a quarter, half and three quarters of the final strain
-        frac = row["eps_a"] / settings.final_axial_strain
-        while state["next_picture"] < 3 and frac >= (state["next_picture"] + 1) / 4 - 1e-9:
-            state["next_picture"] += 1
-            pictures(spec, out / f"fields_{state['next_picture']}.png",
-                     f"eps_a = {100 * row['eps_a']:.2f} %, q = {row['q'] / 1e3:.0f} kPa")
-
-    def write_fields(spec, row):
-        if spec.mixed:
-            state["u"].x.array[:] = spec.displacement().x.array
-        state["writer"].write(row["eps_a"])
+    observers = [HistoryCSV(out / "history.csv"), Fields(out, args.write_every),
+                 quarter_pictures(out, settings.final_axial_strain)]
 
     # What a continued run must share with its checkpoint, besides the settings and law.
     initial = {"imperfection": args.imperfection, "e0_field": args.e0_field,
@@ -427,7 +409,7 @@ def main(argv=None) -> int:
     status = 0
     try:
         history, spec, _ = biaxial.run_biaxial(
-            comm, settings, material, initial_state, log=log, mesh=mesh, on_row=on_row,
+            comm, settings, material, initial_state, log=log, mesh=mesh, observers=observers,
             checkpoints=out, restart=args.restart, checkpoint_every=args.checkpoint_every,
             checkpoint_wall_s=60.0 * args.checkpoint_minutes, key_extra=initial,
             interrupt_at_step=int(hook) if hook else None)
@@ -435,9 +417,7 @@ def main(argv=None) -> int:
         log(f"the run collapsed: {exc}")
         history, spec, status = exc.history, exc.specimen, 1
     except RunInterrupted as exc:
-        write_history(out, exc.history, comm)
-        if state["writer"] is not None:
-            state["writer"].close()
+        write_curve(out, exc.history, comm)
         command = continue_command(sys.argv[1:], out, comm.size, sys.argv[0])
         log(f"interrupted: {exc}; checkpoint in {exc.checkpoint}\ncontinue with: {command}")
         return 3
@@ -450,11 +430,7 @@ def main(argv=None) -> int:
 
         PETSc.Options()["options_left"] = "0"  # the solver never ran: no "Option left" lines
         return 2
-    if spec is not None and state["writer"] is not None:
-        write_fields(spec, {"eps_a": history["eps_a"][-1]})
-    if state["writer"] is not None:
-        state["writer"].close()
-    write_history(out, history, comm)
+    write_curve(out, history, comm)
     plot_curves(out, history, comm)
     band, line = measure(spec, args)
     from h3d_fenicsx.fem.band import theory_angles

@@ -37,21 +37,28 @@ stress and the law's per-point quantities as cell averages), ``eps_d.png`` and
 ``void_ratio.png`` (the end state near the footing), ``load_settlement.png`` and
 ``summary.json`` (the limit load, the friction angles, the Prandtl values and where
 the limit load falls). ``--mesh-study`` runs three meshes (n = 2, 4, 8 unless
-``--cells-under`` is given, as the finest) and writes ``mesh_study.csv``. Exit status
-0: done; 1: the run diverged (outputs kept); 2: a bad input (one line naming it,
-before any work).
+``--cells-under`` is given, as the finest) and writes ``mesh_study.csv``.
+
+Long runs: ``checkpoint/`` is written every ``--checkpoint-minutes`` (or
+``--checkpoint-every`` steps), at the end and on SIGINT/SIGTERM/SIGUSR1; ``--restart
+FOLDER`` continues a run from it (same options but the final settlement, same number of
+ranks; not with ``--mesh-study``). Exit status 0: done; 1: the run diverged (outputs
+kept); 2: a bad input (one line naming it, before any work), or a checkpoint of another
+run; 3: interrupted (the command that continues it is printed).
 """
 
 import argparse
 import gc
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
 from mpi4py import MPI
 
+from h3d_fenicsx.fem.run_control import add_restart_arguments
 from h3d_fenicsx.law import parameters as h3d_parameters
 from h3d_fenicsx.point.drivers import DriverError, check_writable_folder, parameters_from_cli
 
@@ -103,10 +110,11 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--write-every", type=int, default=10, help="fields every N steps")
     parser.add_argument("--mesh-study", action="store_true",
                         help="three meshes (n/4, n/2, n cells under the half footing)")
-    parser.add_argument("--output", type=Path, default=Path("results/footing"),
-                        help="results folder")
+    add_restart_arguments(parser, "results/footing")
     h3d_parameters.add_arguments(parser)
     args = parser.parse_args(argv)
+    if args.output is None:
+        args.output = args.restart if args.restart is not None else Path("results/footing")
     preset = QUICK if args.quick else DEFAULTS
     if args.cells_under is None:
         args.cells_under = preset["cells_under"] * (2 if args.mesh_study else 1)
@@ -150,6 +158,14 @@ def check_arguments(args, comm) -> str | None:
         check(0 < args.min_step <= args.step, "min_step", args.min_step, " %",
               "> 0 and <= step")
         check(args.write_every >= 0, "write_every", args.write_every, "", "an integer >= 0")
+        if args.checkpoint_every is not None:
+            check(args.checkpoint_every >= 1, "checkpoint_every", args.checkpoint_every, "",
+                  "an integer >= 1")
+        check(args.checkpoint_minutes > 0, "checkpoint_minutes", args.checkpoint_minutes,
+              " min", "> 0")
+        if args.restart is not None and args.mesh_study:
+            raise ValueError(f"restart = {str(args.restart)!r} is not allowed with "
+                             "--mesh-study: continue one mesh's run without it")
         parameters_from_cli(args)
         if comm.rank == 0 and args.mesh is not None:
             from h3d_fenicsx.fem.biaxial import msh_dimension
@@ -163,6 +179,10 @@ def check_arguments(args, comm) -> str | None:
                              "it must be left out (the study makes its own meshes)")
         if comm.rank == 0:
             check_writable_folder(args.output, f"output = {str(args.output)!r}")
+            if args.restart is not None:
+                from h3d_fenicsx.fem.checkpoint import find_checkpoint, load_meta
+
+                load_meta(find_checkpoint(args.restart))  # complete and readable
     except (ValueError, DriverError) as exc:
         error = str(exc)
     return next((e for e in comm.allgather(error) if e is not None), None)
@@ -251,7 +271,8 @@ def one_run(args, comm, log, material, iso, cells_under, out: Path, mesh=None,
     """One footing run; returns ``(history, model, status)`` and writes its outputs."""
     from h3d_fenicsx.fem import footing
     from h3d_fenicsx.fem.biaxial import write_csv
-    from h3d_fenicsx.fem.output import FieldWriter
+    from h3d_fenicsx.fem.loading import Fields, HistoryCSV
+    from h3d_fenicsx.fem.output import file_sha256
     from h3d_fenicsx.fem.solver import StepFailure
 
     b = args.B
@@ -262,7 +283,6 @@ def one_run(args, comm, log, material, iso, cells_under, out: Path, mesh=None,
         final_settlement=args.final_settlement / 100, settlement_step=args.step / 100,
         max_settlement_step=args.max_step / 100, min_settlement_step=args.min_step / 100,
         step_growth=1.5, D=args.D, penalty=args.penalty)
-    state = {"writer": None, "u": None}
 
     def on_start(model):
         points = comm.allreduce(model.operator.n_owned_points)
@@ -270,34 +290,24 @@ def one_run(args, comm, log, material, iso, cells_under, out: Path, mesh=None,
         log(f"{model.n_cells} triangles (h = {1e3 * settings.h:.2f} mm under the footing), "
             f"{points} points, unknowns {model.counts}, {how}, {comm.size} rank(s)")
 
-    def write_fields(model, s_over_b):
-        if model.mixed:
-            state["u"].x.array[:] = model.displacement().x.array
-        state["writer"].write_final(s_over_b)
-
-    def on_row(row, model):
-        model.last_s_over_B = row["s_over_B"]
-        if state["writer"] is None:
-            state["u"] = model.displacement()
-            state["writer"] = FieldWriter(out / "fields.xdmf", model.operator, state["u"])
-        step = int(row["step"])
-        if step == 0 or (args.write_every and step % args.write_every == 0):
-            write_fields(model, row["s_over_B"])
-
+    hook = os.environ.get("H3D_TEST_INTERRUPT_AT_STEP")  # test hook: as if SIGTERM came
     status = 0
     try:
-        history, model, _ = footing.run_footing(comm, settings, material, iso.state, log=log,
-                                                mesh=mesh, on_row=on_row, on_start=on_start)
+        history, model, _ = footing.run_footing(
+            comm, settings, material, iso.state, log=log, mesh=mesh,
+            observers=[HistoryCSV(out / "history.csv"), Fields(out, args.write_every)],
+            on_start=on_start, checkpoints=out, restart=args.restart,
+            checkpoint_every=args.checkpoint_every,
+            checkpoint_wall_s=60.0 * args.checkpoint_minutes,
+            key_extra={"mesh_sha256": file_sha256(args.mesh) if args.mesh else None},
+            interrupt_at_step=int(hook) if hook else None)
     except StepFailure as exc:
         log(f"the run diverged: {exc}")
         history, model, status = getattr(exc, "history", None), getattr(exc, "specimen",
                                                                          None), 1
         if history is None:
             raise
-    if model is not None and state["writer"] is not None:
-        write_fields(model, history["s_over_B"][-1])
-        state["writer"].close()
-    write_csv(out / "history.csv", history, comm)
+    model.last_s_over_B = history["s_over_B"][-1]
     curve = {"settlement_mm": 1e3 * history["settlement"], "s_over_B": history["s_over_B"],
              "pressure_kPa": history["pressure"] / 1e3, "force_N_per_m": history["force"]}
     write_csv(out / "load_settlement.csv", curve, comm)
@@ -345,8 +355,15 @@ def main(argv=None) -> int:
     out = args.output
     up_to = min(LIMIT_SETTLEMENT, args.final_settlement / 100)
 
+    from h3d_fenicsx.fem.checkpoint import CheckpointError
+    from h3d_fenicsx.fem.run_control import RunInterrupted, continue_command
+
     if args.mesh_study:
-        return mesh_study(args, comm, log, material, iso, prandtl, angles, up_to, t0)
+        try:
+            return mesh_study(args, comm, log, material, iso, prandtl, angles, up_to, t0)
+        except RunInterrupted as exc:  # each mesh's run can be continued on its own
+            log(f"interrupted: {exc}; checkpoint in {exc.checkpoint}")
+            return 3
 
     mesh, length, depth = None, None, None
     if args.mesh is not None:
@@ -360,9 +377,19 @@ def main(argv=None) -> int:
     try:
         history, model, status = one_run(args, comm, log, material, iso, args.cells_under,
                                          out, mesh, length, depth)
+    except CheckpointError as exc:
+        log(f"error: cannot continue from {str(args.restart)!r}: {exc}")
+        from petsc4py import PETSc
+
+        PETSc.Options()["options_left"] = "0"  # the solver never ran: no "Option left" lines
+        return 2
     except ValueError as exc:
         log(f"error: {exc}")
         return 2
+    except RunInterrupted as exc:
+        command = continue_command(sys.argv[1:], out, comm.size, sys.argv[0])
+        log(f"interrupted: {exc}; checkpoint in {exc.checkpoint}\ncontinue with: {command}")
+        return 3
     except StepFailure as exc:  # before the first step: nothing to write
         log(f"the run failed at the start: {exc}")
         return 1

@@ -34,10 +34,8 @@ averages of the stress and of the law's quantities.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import json
 import math
 import time
 from pathlib import Path
@@ -49,15 +47,17 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from h3d_fenicsx.fem import second_gradient as sg
+from h3d_fenicsx.fem.loading import (
+    Checkpoints,
+    LoadSteps,
+    Observer,
+    WholeFunction,
+    run_loading,
+)
+from h3d_fenicsx.fem.loading import restart_key as _restart_key
 from h3d_fenicsx.fem.mesh import gmsh_model
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.solver import (
-    LoadStepper,
-    StepFailure,
-    StepSolver,
-    Timers,
-    load_step_checks,
-)
+from h3d_fenicsx.fem.solver import StepFailure, StepSolver, Timers
 from h3d_fenicsx.law.material import Material
 
 #: Facet markers of the rectangle.
@@ -126,7 +126,11 @@ class BiaxialSettings:
              f"{self.degree}: use at least {2 * self.degree} (full integration)"),
             (self.diagonal in ("right", "left", "crossed"),
              f"diagonal = {self.diagonal!r} must be 'right', 'left' or 'crossed'"),
-            *load_step_checks(self),
+            (self.confining_pressure > 0 and math.isfinite(self.confining_pressure),
+             f"confining pressure p0 = {self.confining_pressure!r} Pa must be > 0"),
+            (self.degree in (1, 2, 3), f"degree = {self.degree} must be 1, 2 or 3"),
+            (self.quadrature_degree >= 1,
+             f"quadrature degree = {self.quadrature_degree} must be >= 1"),
             (self.lateral in ("traction", "roller"),
              f"lateral = {self.lateral!r} must be 'traction' or 'roller'"),
             (math.isfinite(self.D) and self.D >= 0,
@@ -139,6 +143,13 @@ class BiaxialSettings:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+        self.load_steps()
+
+    def load_steps(self) -> LoadSteps:
+        """The stepping of the axial strain (validated)."""
+        return LoadSteps(final=self.final_axial_strain, first=self.axial_step,
+                         minimum=self.min_axial_step, maximum=self.max_axial_step,
+                         growth=self.step_growth, what="axial strain", parameter="eps_a")
 
     @property
     def regularised(self) -> bool:
@@ -378,6 +389,39 @@ class BiaxialSpecimen:
         """The committed displacement as a function of its own (collapsed) space."""
         return self.w.sub(0).collapse() if self.mixed else self.w
 
+    # -- the run (:class:`~h3d_fenicsx.fem.loading.Specimen`) ---------------------------
+    columns = ("eps_a", "top_displacement", "force", "q", "p", "eps_v", "sigma_a_avg",
+               "sigma_r_avg", "sigma_zz_avg", "tau_xy_avg")
+
+    @property
+    def unknowns(self) -> fem.Function:
+        return self.w
+
+    def checkpoint_parts(self, predictor: bool):
+        """The unknowns ``displacement`` (or the parts ``u``, ``v``, ``λ`` of a mixed
+        one), the predictor ``predictor`` (``predictor_u``, ...)."""
+        if self.mixed:
+            return sg.Parts(self.W, "predictor_" if predictor else "")
+        return WholeFunction(self.W, "predictor" if predictor else "displacement")
+
+    def row(self, ref: dict) -> dict[str, float]:
+        """The history columns (compression positive) relative to ``ref``: ``q`` from the
+        platen reaction and ``sigma_r = p0``, the averages of the stress."""
+        r = self.response()
+        s = self.settings
+        p0 = s.confining_pressure
+        sigma_a = -r["reaction_y"] / s.width
+        return {"eps_a": (ref["top_uy"] - r["top_uy"]) / s.height,
+                "top_displacement": ref["top_uy"] - r["top_uy"], "force": -r["reaction_y"],
+                "q": sigma_a - p0, "p": (sigma_a + p0 - r["s_zz"]) / 3,
+                "eps_v": -(r["trace_eps"] - ref["trace_eps"]), "sigma_a_avg": -r["s_yy"],
+                "sigma_r_avg": -r["s_xx"], "sigma_zz_avg": -r["s_zz"],
+                "tau_xy_avg": -r["s_xy"]}
+
+    def progress(self, row: dict) -> str:
+        return (f"eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} kPa  eps_v "
+                f"{100 * row['eps_v']:7.3f} %")
+
     # -- stages -----------------------------------------------------------------------
     def start_from(self, state: np.ndarray) -> None:
         """Start from a material state in equilibrium with ``p0`` on every side (e.g. an
@@ -403,91 +447,20 @@ class BiaxialSpecimen:
         self.dw.x.array[:] = 0.0
 
 
-HISTORY_COLUMNS = [
-    "step", "eps_a", "top_displacement", "force", "q", "p", "eps_v", "sigma_a_avg",
-    "sigma_r_avg", "sigma_zz_avg", "tau_xy_avg", "newton_iterations", "d_eps_a", "attempts",
-    "event_rounds", "events", "reequilibration_cuts", "wall_s",
-]
-
-
 #: Settings a continued run must share with its checkpoint (the final strain may change).
 _RESTART_SETTINGS = tuple(f.name for f in dataclasses.fields(BiaxialSettings)
                           if f.name != "final_axial_strain")
-
-
-class _Checkpoints:
-    """Checkpoints of a biaxial run (:mod:`h3d_fenicsx.fem.checkpoint`): the unknowns
-    (the parts ``u``, ``v``, ``λ`` of a mixed one), the step controller's predictor,
-    the committed material state and, in the JSON part, the history so far."""
-
-    def __init__(self, spec: BiaxialSpecimen, stepper, key: dict):
-        from h3d_fenicsx.fem import checkpoint as ckpt
-
-        self.ckpt, self.spec, self.stepper = ckpt, spec, stepper
-        self.key = dict(key, partition=ckpt.partition_fingerprint(spec.mesh))
-        if spec.mixed:
-            self.unknowns = sg.Parts(spec.W)
-            self.predictor = self.unknowns.renamed("predictor_")
-        else:
-            self._pred = fem.Function(spec.W, name="predictor")
-
-    def _unknowns(self, fill: bool) -> dict:
-        """The functions of the unknowns by name (``fill``: with the values of ``w``)."""
-        spec = self.spec
-        if not spec.mixed:
-            return {"displacement": spec.w}
-        return self.unknowns.take(spec.w.x.array) if fill else self.unknowns.functions
-
-    def _predictor(self, values=None) -> dict:
-        """The functions of the predictor by name (filled from ``values`` if given)."""
-        if self.spec.mixed:
-            return self.predictor.take(values) if values is not None else self.predictor.functions
-        if values is not None:
-            self._pred.x.array[:] = values
-        return {"predictor": self._pred}
-
-    def write(self, folder: Path, t: float, step: int, rows: list, ref: dict) -> Path:
-        prev = self.stepper.problem.previous
-        data = dict(self.key, t=t, step=step, next_dt=self.stepper.next_dt,
-                    n_failures=self.stepper.n_failures,
-                    predictor_dt=prev[1] if prev is not None else None, ref=ref, history=rows)
-        functions = self._unknowns(True) | (self._predictor(prev[0]) if prev else {})
-        path, _ = self.ckpt.write_checkpoint(folder, self.spec.comm, self.spec.mesh, functions,
-                                             self.spec.operator, data)
-        return path
-
-    def read(self, folder: Path, meta: dict) -> None:
-        spec = self.spec
-        self.ckpt.check_compatible(meta, {"partition": self.key["partition"]})
-        has_pred = bool(meta.get("predictor_dt"))
-        functions = self._unknowns(False) | (self._predictor() if has_pred else {})
-        self.ckpt.read_checkpoint(folder, spec.comm, spec.mesh, functions, spec.operator)
-        if spec.mixed:
-            self.unknowns.put(spec.w.x.array)
-            spec.w.x.scatter_forward()
-        spec.dw.x.array[:] = 0.0
-        if has_pred:
-            values = np.zeros_like(spec.w.x.array)
-            if spec.mixed:
-                self.predictor.put(values)
-            else:
-                values[:] = self._pred.x.array
-            self.stepper.problem.previous = (values, meta["predictor_dt"])
-        self.stepper.dt, self.stepper.n_failures = meta["next_dt"], meta["n_failures"]
 
 
 def restart_key(settings: BiaxialSettings, material: Material, comm, **extra) -> dict:
     """What a continued run must share with its checkpoint: the settings (but the final
     strain), the material, its state layout, the number of ranks and ``extra`` (e.g. the
     description of the initial state and the checksum of a mesh file)."""
-    return {"settings": {k: getattr(settings, k) for k in _RESTART_SETTINGS},
-            "material": json.loads(json.dumps(material.describe(), default=str)),
-            "state_layout": material.state_layout, "n_ranks": comm.size,
-            "initial": json.loads(json.dumps(extra, default=str))}
+    return _restart_key(settings, _RESTART_SETTINGS, material, comm, initial=extra)
 
 
 def run_biaxial(comm, settings: BiaxialSettings, material: Material,
-                initial_state, log=None, mesh=None, on_row=None, *,
+                initial_state, log=None, mesh=None, observers: tuple[Observer, ...] = (), *,
                 checkpoints: Path | None = None, restart: Path | None = None,
                 checkpoint_every: int | None = None, checkpoint_wall_s: float = 600.0,
                 key_extra: dict | None = None, interrupt_at_step: int | None = None):
@@ -504,11 +477,9 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             run continues from ``restart``.
         log: Progress printer (rank 0), default silent.
         mesh: A 2D mesh of the rectangle instead of the structured one.
-        on_row: Called as ``on_row(row, specimen)`` after every committed step (and
-            at the start; not for the rows of a checkpoint), e.g. to write the row and
-            the fields.
-        checkpoints: A results folder to write checkpoints into (``checkpoints /
-            "checkpoint"``, :mod:`h3d_fenicsx.fem.checkpoint`); None: none.
+        observers: What to write as the run goes (:mod:`h3d_fenicsx.fem.loading`:
+            the history, the fields, ...).
+        checkpoints: A results folder to write checkpoints into; None: none.
         restart: A results folder whose newest checkpoint the run continues from: the
             same settings (but the final strain), material, initial state
             (``key_extra``), mesh and number of ranks, or
@@ -516,12 +487,9 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             equals the uninterrupted one bit for bit on one rank and with the plain
             formulation (the mixed one on several ranks repeats itself only to about
             1e-14, restart or not).
-        checkpoint_every: A checkpoint every N committed steps; None: every
-            ``checkpoint_wall_s`` seconds. One is always written at the end (also after
-            a collapse or an interruption) when ``checkpoints`` is given.
-        checkpoint_wall_s: See ``checkpoint_every``.
+        checkpoint_every, checkpoint_wall_s, interrupt_at_step: See
+            :class:`~h3d_fenicsx.fem.loading.Checkpoints` (``every``, ``wall_s``).
         key_extra: Data of the run that a continuation must share (see ``restart``).
-        interrupt_at_step: Test hook: behave as if SIGTERM arrived during this step.
 
     Returns:
         ``(history, specimen, stepper)``, ``history`` mapping column names to arrays
@@ -533,106 +501,26 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             step, after a checkpoint of it (``history`` and ``specimen`` attached).
         CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
-    from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
-
-    log = log or (lambda *a, **k: None)
     settings.validate()
-    key = restart_key(settings, material, comm, **(key_extra or {}))
-    meta = None
-    if restart is not None:  # checked before any work
-        from h3d_fenicsx.fem.checkpoint import open_checkpoint
-
-        folder, meta = open_checkpoint(restart, comm, key)
+    saver = Checkpoints(checkpoints, restart, checkpoint_every, checkpoint_wall_s,
+                        restart_key(settings, material, comm, **(key_extra or {})),
+                        interrupt_at_step)
+    saver.open(comm)  # checked before any work
     t_start = time.perf_counter()
     spec = BiaxialSpecimen(comm, settings, material, mesh=mesh)
     s = settings
-    p0 = s.confining_pressure
-    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
 
     def set_axial(t_a, t_b):
         spec.top_increment.value = -(t_b - t_a) * s.height
-        spec.pressure.value = p0
+        spec.pressure.value = s.confining_pressure
 
-    stepper = LoadStepper(spec.solver, spec.w, set_axial, dt=s.axial_step,
-                          dt_min=s.min_axial_step, dt_max=s.max_axial_step or s.axial_step,
-                          grow=s.step_growth, log=log)
-    saver = _Checkpoints(spec, stepper, key) if checkpoints or meta else None
-    if meta is None:
+    def start() -> dict:
         spec.start_from(initial_state(spec) if callable(initial_state) else initial_state)
-        ref, rows, t0, first, wall0 = spec.response(), [], 0.0, 1, 0.0
-    else:
-        saver.read(folder, meta)
-        ref, rows, t0 = meta["ref"], list(meta["history"]), meta["t"]
-        first, wall0 = meta["step"] + 1, meta["history"][-1]["wall_s"]
-        log(f"continuing from the checkpoint of step {meta['step']} in {folder} "
-            f"(axial strain {100 * rows[-1]['eps_a']:.4g} %)")
+        return spec.response()
 
-    def record(step):
-        r = spec.response()
-        sigma_a = -r["reaction_y"] / s.width
-        row = {
-            "step": step.index if step else 0,
-            "eps_a": (ref["top_uy"] - r["top_uy"]) / s.height,
-            "top_displacement": ref["top_uy"] - r["top_uy"], "force": -r["reaction_y"],
-            "q": sigma_a - p0, "p": (sigma_a + p0 - r["s_zz"]) / 3,
-            "eps_v": -(r["trace_eps"] - ref["trace_eps"]), "sigma_a_avg": -r["s_yy"],
-            "sigma_r_avg": -r["s_xx"], "sigma_zz_avg": -r["s_zz"], "tau_xy_avg": -r["s_xy"],
-            "newton_iterations": step.iterations if step else 0,
-            "d_eps_a": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
-            "event_rounds": step.event_rounds if step else 0,
-            "events": step.events if step else 0,
-            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
-            "wall_s": wall0 + time.perf_counter() - t_start,
-        }
-        row.update({f"avg_{k}": v for k, v in spec.quantity_averages().items()})
-        rows.append(row)
-        if on_row is not None:
-            on_row(row, spec)
-        return row
-
-    if meta is None:
-        record(None)
-    last = {"t": t0, "step": first - 1, "saved_step": None if meta is None else first - 1,
-            "saved_wall": time.perf_counter()}
-
-    def save() -> Path:
-        t_ck = time.perf_counter()
-        path = saver.write(checkpoints, last["t"], last["step"], rows, ref)
-        last["saved_step"], last["saved_wall"] = last["step"], time.perf_counter()
-        spec.timers.add("checkpoint", time.perf_counter() - t_ck)
-        log(f"checkpoint of step {last['step']} written to {path} "
-            f"({time.perf_counter() - t_ck:.1f} s)")
-        return path
-
-    def on_step(step):
-        row = record(step)
-        last["t"], last["step"] = step.t, step.index
-        log(f"step {step.index:4d}  eps_a {100 * row['eps_a']:7.3f} %  q {row['q'] / 1e3:9.3f} "
-            f"kPa  eps_v {100 * row['eps_v']:7.3f} %  newton {step.iterations:2d}  "
-            f"events {step.events:4d}  wall {row['wall_s']:7.1f} s")
-        if checkpoints is None:
-            return
-        checkpoint_or_stop(comm, stop, step.index, save, every=checkpoint_every,
-                           wall_s=checkpoint_wall_s,
-                           since_saved_s=time.perf_counter() - last["saved_wall"],
-                           interrupt_at_step=interrupt_at_step)
-
-    failure = None
-    # Signals stop the run at a committed step only when there is a checkpoint to write;
-    # without one they keep their usual meaning (Ctrl-C stops at once).
-    with StopRequest() if checkpoints is not None else contextlib.nullcontext() as stop:
-        try:
-            stepper.run(t0, s.final_axial_strain, on_step=on_step, first_index=first)
-        except (StepFailure, RunInterrupted) as exc:
-            failure = exc
-        if (checkpoints is not None and not isinstance(failure, RunInterrupted)
-                and last["saved_step"] != last["step"]):
-            save()  # the end of the run, or its last committed step
-    history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
-    if failure is not None:
-        failure.history, failure.specimen = history, spec
-        raise failure
-    return history, spec, stepper
+    run = run_loading(spec, set_axial, s.load_steps(), saver, observers, start=start,
+                      log=log, started=t_start)
+    return run.history, spec, run.stepper
 
 
 def write_csv(path: Path, history: dict[str, np.ndarray], comm) -> None:

@@ -46,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import ufl
@@ -54,7 +55,8 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from h3d_fenicsx.fem.biaxial import BiaxialSpecimen
-from h3d_fenicsx.fem.solver import LoadStepper, StepFailure
+from h3d_fenicsx.fem.loading import Checkpoints, LoadSteps, Observer, restart_key, run_loading
+from h3d_fenicsx.fem.solver import StepFailure
 from h3d_fenicsx.law.material import Material
 
 #: Facet markers of the half domain.
@@ -121,21 +123,6 @@ class FootingSettings:
              f"diagonal = {self.diagonal!r} must be 'right', 'left' or 'crossed'"),
             (finite(self.surcharge) and self.surcharge > 0,
              f"surcharge q0 = {self.surcharge!r} Pa must be > 0"),
-            (finite(self.final_settlement) and 0 < self.final_settlement <= 0.5,
-             f"final settlement s/B = {self.final_settlement!r} must be in (0, 0.5]"),
-            (finite(self.settlement_step)
-             and 0 < self.settlement_step <= self.final_settlement,
-             f"settlement step = {self.settlement_step!r} must be in (0, final settlement]"),
-            (finite(self.min_settlement_step)
-             and 0 < self.min_settlement_step <= self.settlement_step,
-             f"minimum settlement step = {self.min_settlement_step!r} must be in "
-             "(0, settlement step]"),
-            (self.max_settlement_step is None or (finite(self.max_settlement_step)
-                                                  and self.max_settlement_step
-                                                  >= self.settlement_step),
-             f"maximum settlement step = {self.max_settlement_step!r} must be >= the step"),
-            (finite(self.step_growth) and self.step_growth >= 1.0,
-             f"step growth = {self.step_growth!r} must be >= 1"),
             (self.degree in (1, 2, 3), f"degree = {self.degree!r} must be 1, 2 or 3"),
             (isinstance(self.quadrature_degree, int) and self.quadrature_degree >= 1,
              f"quadrature degree = {self.quadrature_degree!r} must be >= 1"),
@@ -151,6 +138,13 @@ class FootingSettings:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+        self.load_steps()
+
+    def load_steps(self) -> LoadSteps:
+        """The stepping of the settlement over B (validated)."""
+        return LoadSteps(final=self.final_settlement, first=self.settlement_step,
+                         minimum=self.min_settlement_step, maximum=self.max_settlement_step,
+                         growth=self.step_growth, what="settlement s/B", parameter="s_over_B")
 
     @property
     def regularised(self) -> bool:
@@ -310,6 +304,8 @@ class FootingModel(BiaxialSpecimen):
         self.area = self._assemble(fem.form(1.0 * dxq))
         tdim = msh.topology.dim
         self.n_cells = msh.topology.index_map(tdim).size_global
+        #: The largest displacement of the start check over B (:meth:`start_from`).
+        self.initial_motion = None
 
     def _check_edge_vertex(self) -> None:
         """The footing's edge ``(B/2, 0)`` must be a vertex (else the footing is not B)."""
@@ -406,15 +402,41 @@ class FootingModel(BiaxialSpecimen):
         _, dofs = self.W.sub(0).collapse()
         return f.x.array[dofs]
 
+    # -- the run (:class:`~h3d_fenicsx.fem.loading.Specimen`) ---------------------------
+    columns = ("settlement", "s_over_B", "pressure", "force")
 
-HISTORY_COLUMNS = [
-    "step", "settlement", "s_over_B", "pressure", "force", "newton_iterations", "d_s_over_B",
-    "attempts", "event_rounds", "events", "reequilibration_cuts", "wall_s",
-]
+    def row(self, ref: dict) -> dict[str, float]:
+        """The settlement (from ``ref``), its ratio to B, the footing pressure and the
+        force per m of the whole footing."""
+        r = self.response()
+        b = self.settings.footing_width
+        settlement = ref["footing_uy"] - r["footing_uy"]
+        return {"settlement": settlement, "s_over_B": settlement / b,
+                "pressure": r["pressure"], "force": r["pressure"] * b}
+
+    def progress(self, row: dict) -> str:
+        return (f"s/B {100 * row['s_over_B']:6.2f} %  pressure "
+                f"{row['pressure'] / 1e3:9.1f} kPa")
+
+
+#: Settings a continued run must share with its checkpoint (the final settlement may change).
+_RESTART_SETTINGS = tuple(f.name for f in dataclasses.fields(FootingSettings)
+                          if f.name != "final_settlement")
+
+
+class _InitialMotion(Observer):
+    """The start check's motion on the model, also for a run continued from a checkpoint
+    (it is kept in the reference response)."""
+
+    def start(self, run) -> None:
+        run.specimen.initial_motion = run.ref["initial_motion"]
 
 
 def run_footing(comm, settings: FootingSettings, material: Material, initial_state,
-                log=None, mesh=None, on_row=None, on_start=None):
+                log=None, mesh=None, observers: tuple[Observer, ...] = (), on_start=None, *,
+                checkpoints: Path | None = None, restart: Path | None = None,
+                checkpoint_every: int | None = None, checkpoint_wall_s: float = 600.0,
+                key_extra: dict | None = None, interrupt_at_step: int | None = None):
     """Push the footing down from the uniform initial state to ``final_settlement``.
 
     Args:
@@ -422,82 +444,54 @@ def run_footing(comm, settings: FootingSettings, material: Material, initial_sta
         settings: The settings (validated first).
         material: The law.
         initial_state: The isotropic state ``[1, m]`` at ``q0`` (e.g. from
-            :func:`h3d_fenicsx.point.drivers.isotropic_compression`).
+            :func:`h3d_fenicsx.point.drivers.isotropic_compression`); not used when the
+            run continues from ``restart``.
         log: Progress printer (rank 0), default silent.
         mesh: A 2D mesh of the half domain instead of the graded one.
-        on_row: ``on_row(row, model)`` after every committed step (and at the start).
+        observers: What to write as the run goes (:mod:`h3d_fenicsx.fem.loading`).
         on_start: ``on_start(model)`` once the model is built, before the start check.
+        checkpoints: A results folder to write checkpoints into; None: none.
+        restart: A results folder whose newest checkpoint the run continues from: the
+            same settings (but the final settlement), material, ``key_extra``, mesh and
+            number of ranks, or :class:`~h3d_fenicsx.fem.checkpoint.CheckpointError`.
+        checkpoint_every, checkpoint_wall_s, interrupt_at_step: See
+            :class:`~h3d_fenicsx.fem.loading.Checkpoints` (``every``, ``wall_s``).
+        key_extra: Data of the run that a continuation must share (e.g. a mesh checksum).
 
     Returns:
-        ``(history, model, stepper)``; ``history`` maps :data:`HISTORY_COLUMNS` (and
-        ``avg_<quantity>``) to arrays, row 0 the start.
+        ``(history, model, stepper)``; ``history`` maps the columns (``step``,
+        :attr:`FootingModel.columns`, the step's bookkeeping, ``avg_<quantity>``) to
+        arrays, row 0 the start.
 
     Raises:
-        StepFailure: The start check failed or the stepping gave up; it carries
-            ``history`` and ``model`` (``specimen``) of the committed steps.
+        StepFailure: The start check failed or the stepping gave up; from the stepping
+            it carries ``history`` and ``specimen`` (the model) of the committed steps.
+        RunInterrupted: SIGINT/SIGTERM/SIGUSR1 (or the hook): stopped at a committed
+            step, after a checkpoint of it (``history`` and ``specimen`` attached).
+        CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
-    log = log or (lambda *a, **k: None)
+    settings.validate()
+    key = restart_key(settings, _RESTART_SETTINGS, material, comm, initial=key_extra or {})
+    saver = Checkpoints(checkpoints, restart, checkpoint_every, checkpoint_wall_s, key,
+                        interrupt_at_step)
+    saver.open(comm)  # checked before any work
     t_start = time.perf_counter()
     model = FootingModel(comm, settings, material, mesh=mesh)
     s = settings
-    b = s.footing_width
     if on_start is not None:
         on_start(model)
-    model.initial_motion = model.start_from(initial_state)
-    ref = model.response()
-    columns = HISTORY_COLUMNS + [f"avg_{k}" for k in material.quantity_names]
-    rows: list[dict] = []
-
-    def record(step):
-        r = model.response()
-        settlement = ref["footing_uy"] - r["footing_uy"]
-        row = {
-            "step": step.index if step else 0, "settlement": settlement,
-            "s_over_B": settlement / b, "pressure": r["pressure"],
-            "force": r["pressure"] * b,
-            "newton_iterations": step.iterations if step else 0,
-            "d_s_over_B": step.dt if step else 0.0, "attempts": step.attempts if step else 0,
-            "event_rounds": step.event_rounds if step else 0,
-            "events": step.events if step else 0,
-            "reequilibration_cuts": step.reequilibration_cuts if step else 0,
-            "wall_s": time.perf_counter() - t_start,
-        }
-        row.update({f"avg_{k}": v for k, v in model.quantity_averages().items()})
-        rows.append(row)
-        if on_row is not None:
-            on_row(row, model)
-        return row
-
-    record(None)
-    t_loading = time.perf_counter()
 
     def set_load(t_a, t_b):
-        model.footing_increment.value = -(t_b - t_a) * b
+        model.footing_increment.value = -(t_b - t_a) * s.footing_width
         model.pressure.value = s.surcharge
 
-    def on_step(step):
-        row = record(step)
-        done = row["s_over_B"] / s.final_settlement
-        spent = time.perf_counter() - t_loading
-        left = spent * (1 - done) / done if done > 0 else float("nan")
-        log(f"step {step.index:4d}  s/B {100 * row['s_over_B']:6.2f} %  pressure "
-            f"{row['pressure'] / 1e3:9.1f} kPa  newton {step.iterations:2d}  events "
-            f"{step.events:5d}  wall {row['wall_s']:7.1f} s  left ~{left:6.0f} s")
+    def start() -> dict:
+        moved = model.start_from(initial_state)
+        return dict(model.response(), initial_motion=moved)
 
-    stepper = LoadStepper(model.solver, model.w, set_load, dt=s.settlement_step,
-                          dt_min=s.min_settlement_step,
-                          dt_max=s.max_settlement_step or s.settlement_step,
-                          grow=s.step_growth, log=log)
-    failure = None
-    try:
-        stepper.run(0.0, s.final_settlement, on_step=on_step)
-    except StepFailure as exc:
-        failure = exc
-    history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
-    if failure is not None:
-        failure.history, failure.specimen = history, model
-        raise failure
-    return history, model, stepper
+    run = run_loading(model, set_load, s.load_steps(), saver, (_InitialMotion(), *observers),
+                      start=start, log=log, started=t_start)
+    return run.history, model, run.stepper
 
 
 def limit_load(history: dict[str, np.ndarray], up_to: float = 0.1) -> dict[str, float]:

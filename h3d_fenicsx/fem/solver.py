@@ -20,7 +20,6 @@ state.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -47,7 +46,6 @@ __all__ = [
     "StepInfo",
     "StepSolver",
     "Timers",
-    "load_step_checks",
 ]
 
 #: SNES reasons accepted as convergence: the residual norm, absolute or relative.
@@ -55,32 +53,6 @@ ACCEPTED_REASONS = (
     PETSc.SNES.ConvergedReason.CONVERGED_FNORM_ABS,
     PETSc.SNES.ConvergedReason.CONVERGED_FNORM_RELATIVE,
 )
-
-
-def load_step_checks(settings) -> list[tuple[bool, str]]:
-    """The range checks shared by the specimens' settings (triaxial, biaxial).
-
-    ``settings`` has ``confining_pressure`` (Pa), ``final_axial_strain``,
-    ``axial_step``, ``min_axial_step``, ``max_axial_step`` (or None),
-    ``step_growth``, ``degree`` and ``quadrature_degree``. Returns ``(ok, message)``
-    pairs, the message naming the value and its allowed range.
-    """
-    s = settings
-    return [
-        (s.confining_pressure > 0 and math.isfinite(s.confining_pressure),
-         f"confining pressure p0 = {s.confining_pressure!r} Pa must be > 0"),
-        (0 < s.final_axial_strain <= 0.5,
-         f"final axial strain = {s.final_axial_strain!r} must be in (0, 0.5]"),
-        (0 < s.axial_step <= s.final_axial_strain,
-         f"axial step = {s.axial_step!r} must be in (0, final axial strain]"),
-        (0 < s.min_axial_step <= s.axial_step,
-         f"minimum axial step = {s.min_axial_step!r} must be in (0, axial step]"),
-        (s.max_axial_step is None or s.max_axial_step >= s.axial_step,
-         f"maximum axial step = {s.max_axial_step!r} must be >= axial step"),
-        (s.step_growth >= 1.0, f"step growth = {s.step_growth!r} must be >= 1"),
-        (s.degree in (1, 2, 3), f"degree = {s.degree} must be 1, 2 or 3"),
-        (s.quadrature_degree >= 1, f"quadrature degree = {s.quadrature_degree} must be >= 1"),
-    ]
 
 
 def reason_name(reason: int, kind=PETSc.SNES.ConvergedReason) -> str:
