@@ -46,8 +46,9 @@ GOOD = dict(final=0.1, first=0.01, minimum=1e-4, maximum=0.02, growth=1.5)
     (dict(final=math.nan), "final axial strain = nan must be in (0, 0.5]"),
     (dict(first=0.0), "axial strain step = 0.0 must be in (0, final axial strain = 0.1]"),
     (dict(first=0.2), "axial strain step = 0.2 must be in (0, final axial strain = 0.1]"),
-    (dict(minimum=0.02), "minimum axial strain step = 0.02 must be in (0, axial strain step"),
-    (dict(maximum=0.005), "maximum axial strain step = 0.005 must be >= axial strain step"),
+    (dict(minimum=0.02),
+     "minimum axial strain step = 0.02 must be in (0, axial strain step = 0.01]"),
+    (dict(maximum=0.005), "maximum axial strain step = 0.005 must be >= axial strain step = 0.01"),
     (dict(growth=0.9), "step growth = 0.9 must be >= 1"),
     (dict(growth=math.inf), "step growth = inf must be >= 1"),
 ])

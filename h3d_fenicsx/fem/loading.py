@@ -493,12 +493,13 @@ def run_loading(specimen: Specimen, load: Callable[[float, float], None], steps:
         wall0 = run.rows[-1]["wall_s"]
         log(f"continuing from the checkpoint of step {run.step} in {run.restarted_from} "
             f"({steps.what} {100 * run.rows[-1][steps.parameter]:.4g} %)")
-    _each(spec, observers, "start", run)
-    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)
+    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)  # of the start
     spec.timers.add("setup", time.perf_counter() - started - solving)
+    _each(spec, observers, "start", run)
 
     def on_step(info: StepInfo) -> None:
-        run.rows.append(row := _row(run, info, wall0, started))
+        row = _row(run, info, wall0, started)
+        run.rows.append(row)
         run.t, run.step = info.t, info.index
         _each(spec, observers, "row", run, row, info)
         if checkpoints is not None:
