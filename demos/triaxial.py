@@ -242,7 +242,7 @@ def profile_lines(timers, counters, total: float) -> list[str]:
     plot) and what remains: the state bookkeeping of the steps (snapshots, commits,
     event commits) and Python. The event loop is a share of the solves, not a part.
     """
-    from h3d_fenicsx.fem.triaxial import SOLVE_TIMERS
+    from h3d_fenicsx.fem.loading import SOLVE_TIMERS
 
     parts = {k: timers.get(k, 0.0) for k in SOLVE_TIMERS}
     parts["setup"] = timers.get("setup", 0.0)
