@@ -3,10 +3,11 @@ continuation it gives every specimen, here the footing (the triaxial and the bia
 runs: tests/test_fe_checkpoint.py, tests/test_fe_biaxial_restart.py). Runs serially and
 under ``mpirun -n 2``.
 
-A continued run equals the uninterrupted one bit for bit on one rank, and with the plain
-formulation on two; the mixed formulation on two ranks repeats itself only to about
-1e-14 (MUMPS' parallel factorisation of the saddle point, restart or not: see
-tests/test_fe_biaxial_restart.py), there the comparison allows 1e-10.
+A continued run equals the uninterrupted one bit for bit on one rank. On two ranks the
+footing does not repeat itself bit for bit even without a restart: two fresh runs of the
+plain formulation differed by 4e-15 relative in the footing pressure from the first
+step on (measured; the mixed one likewise, see tests/test_fe_biaxial_restart.py), so
+there the comparison allows 1e-10.
 """
 
 import csv
@@ -119,7 +120,7 @@ def test_interrupted_and_continued_footing_equals_the_uninterrupted_one(comm, sh
     cont, model, _ = _run(comm, _settings(D), None, out, restart=out)
     assert len(cont["step"]) == len(full["step"]) > 5
     assert model.initial_motion == full_model.initial_motion  # kept in the checkpoint
-    exact = comm.size == 1 or D == 0
+    exact = comm.size == 1
     for key in full:
         if key == "wall_s":
             continue
