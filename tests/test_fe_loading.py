@@ -127,7 +127,7 @@ def test_interrupted_and_continued_footing_equals_the_uninterrupted_one(comm, sh
         if exact or key in ("step", "newton_iterations", "attempts", "events"):
             np.testing.assert_array_equal(cont[key], full[key], err_msg=key)
         else:
-            floor = Q0 if key in ("pressure", "force") else np.abs(full[key]).max()
+            floor = Q0 if key in ("pressure", "force") else np.nanmax(np.abs(full[key]))
             np.testing.assert_allclose(cont[key], full[key], rtol=1e-10, atol=1e-10 * floor,
                                        err_msg=key)
     comm.barrier()
