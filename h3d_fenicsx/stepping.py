@@ -87,6 +87,23 @@ class SteppedProblem(Protocol):
         """Called once a whole step (increment and event loop) is committed."""
 
 
+class StopNow(Exception):
+    """A stop was asked for (a signal): the step in progress is abandoned.
+
+    Raised by a poll at a point that every process passes in lock-step (a residual
+    evaluation, an event round), on every process at once. :meth:`StepController.try_step`
+    restores the problem to its state before the step and lets it through, so the
+    problem then holds the last committed step (the one a checkpoint must keep).
+
+    Attributes:
+        why: What asked for the stop (the signal's name).
+    """
+
+    def __init__(self, why: str = "a stop request"):
+        super().__init__(f"stop requested ({why})")
+        self.why = why
+
+
 class StepFailure(RuntimeError):
     """A load step could not be completed even with the smallest increment.
 
@@ -237,12 +254,16 @@ class StepController:
         self.history: list[StepInfo] = []
         #: The increment the next step of :meth:`run` starts with.
         self.next_dt = dt
+        #: Called at every event round (all processes in lock-step); raises
+        #: :class:`StopNow` to abandon the step (see :meth:`try_step`). None: no polls.
+        self.poll: Callable[[], None] | None = None
 
     # -- one attempt ------------------------------------------------------------------
     def try_step(self, t: float, dt: float, info: StepInfo | None = None) -> tuple[bool, StepInfo]:
         """One atomic attempt from ``t`` to ``t + dt``: the increment, then the event loop.
 
-        On failure the problem is restored to its state before the attempt.
+        On failure the problem is restored to its state before the attempt; so it is
+        when a poll raises :class:`StopNow`, which is then raised again.
 
         Args:
             t: Load parameter of the committed state.
@@ -258,17 +279,22 @@ class StepController:
         info.renewed = 0
         info.why = ""
         snap = self.problem.snapshot()
-        self.counters.phase = "increment"
-        att = self.problem.solve_increment(t, dt)
-        self._count(info, att)
-        info.iterations, info.residual_norms = att.iterations, att.residual_norms
-        ok, info.why = att.converged, att.why
-        if ok:
-            t_ev = time.perf_counter()
-            self.counters.phase = "event loop"
-            ok = self._event_loop(info)
-            self.timers.add("event loop", time.perf_counter() - t_ev)
-        self.counters.phase = ""
+        try:
+            self.counters.phase = "increment"
+            att = self.problem.solve_increment(t, dt)
+            self._count(info, att)
+            info.iterations, info.residual_norms = att.iterations, att.residual_norms
+            ok, info.why = att.converged, att.why
+            if ok:
+                t_ev = time.perf_counter()
+                self.counters.phase = "event loop"
+                ok = self._event_loop(info)
+                self.timers.add("event loop", time.perf_counter() - t_ev)
+        except StopNow:
+            self.problem.restore(snap)
+            raise
+        finally:
+            self.counters.phase = ""
         if ok:
             self.problem.step_done(t, dt)
         else:
@@ -297,6 +323,8 @@ class StepController:
 
     def _commit_events(self, info: StepInfo) -> bool:
         while (pending := self.problem.pending_events()) > 0:
+            if self.poll is not None:
+                self.poll()
             if info.event_rounds >= self.max_event_rounds:
                 info.why = (f"event loop did not settle in {self.max_event_rounds} rounds "
                             f"({pending} events still pending)")
@@ -351,6 +379,8 @@ class StepController:
         Raises:
             StepFailure: A step failed with the smallest increment; the problem holds the
                 last committed state.
+            StopNow: A poll asked to stop; the problem holds the last committed state and
+                :attr:`n_failures` is that of its end.
         """
         t, steps = t0, []
         self.history = steps
@@ -360,8 +390,13 @@ class StepController:
             dt = min(dt, self.dt_max, t1 - t)
             info = StepInfo(index=first_index + len(steps))
             wall0 = time.perf_counter()
+            failures = self.n_failures
             while True:
-                ok, info = self.try_step(t, dt, info)
+                try:
+                    ok, info = self.try_step(t, dt, info)
+                except StopNow:
+                    self.n_failures = failures  # as at the last committed step
+                    raise
                 if ok:
                     break
                 self.n_failures += 1

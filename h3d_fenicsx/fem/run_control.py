@@ -1,8 +1,11 @@
 """Stopping a long FE run cleanly: at a committed step, with a checkpoint of it.
 
 Shared by the runs that write checkpoints (:mod:`h3d_fenicsx.fem.triaxial`,
-:mod:`h3d_fenicsx.fem.biaxial`): a signal asks the run to stop at the next committed
-step; the run writes a checkpoint of that step and raises :class:`RunInterrupted`.
+:mod:`h3d_fenicsx.fem.biaxial`): a signal asks the run to stop (:class:`StopRequest`);
+every process acts on it at its next poll, inside a Newton solve or an event round
+(the step in progress is abandoned and the last committed one restored), or after the
+step, the checkpoint or the final output being written; the run writes a checkpoint of
+the last committed step and raises :class:`RunInterrupted`.
 """
 
 from __future__ import annotations
@@ -11,6 +14,11 @@ import shlex
 import signal
 import threading
 from pathlib import Path
+
+from h3d_fenicsx.stepping import StopNow
+
+__all__ = ["RunInterrupted", "StopNow", "StopRequest", "add_restart_arguments",
+           "checkpoint_or_stop", "continue_command", "stop_hint"]
 
 
 class RunInterrupted(RuntimeError):
@@ -29,17 +37,33 @@ class RunInterrupted(RuntimeError):
 
 
 class StopRequest:
-    """SIGINT, SIGTERM and SIGUSR1 ask the run to stop at the next committed step.
+    """SIGINT, SIGTERM and SIGUSR1 ask the run to stop; :meth:`poll` acts on it at once.
 
-    SIGUSR1 is there for ``mpirun``: Open MPI's ``mpirun`` forwards SIGUSR1 (and SIGUSR2)
-    to the ranks, while on SIGINT/SIGTERM it kills them. A second signal of the same
-    kind stops at once (the default behaviour).
+    The handler only notes the signal. :meth:`poll`, called where every process passes
+    in lock-step (each residual evaluation of a Newton solve, each event round, see
+    :meth:`h3d_fenicsx.fem.solver.LoadStepper.set_poll`), combines the notes of all
+    processes (one ``allreduce``) and raises :class:`~h3d_fenicsx.stepping.StopNow` on
+    every process if any was signalled: the step in progress is abandoned, the last
+    committed one restored, and the run writes its checkpoint.
+
+    What reaches the ranks (Open MPI 5/6, PRRTE): SIGUSR1 (and SIGUSR2) to ``mpirun``
+    is forwarded to every rank. SIGTERM, SIGINT (Ctrl-C) and SIGHUP to ``mpirun`` are
+    not forwarded: ``mpirun`` kills the ranks at once with SIGKILL, which no process
+    can catch (no grace time, and no setting gives one); the run then continues from
+    its last periodic checkpoint. A signal sent to the ranks themselves (``kill`` of
+    the Python processes, a scheduler that signals them) reaches this handler.
+
+    A second signal of the same kind stops at once (the default behaviour).
+
+    Args:
+        comm: The communicator whose processes stop together (default: world).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
 
-    def __init__(self):
+    def __init__(self, comm=None):
         self.requested = None
+        self.comm = comm
         self._old = {}
 
     def _handler(self, signum, frame):
@@ -48,6 +72,24 @@ class StopRequest:
             signal.raise_signal(signum)
             return
         self.requested = signal.Signals(signum).name
+
+    def asked(self) -> str | None:
+        """The signal any process received (its name), or None; collective."""
+        from mpi4py import MPI
+
+        comm = self.comm if self.comm is not None else MPI.COMM_WORLD
+        mine = signal.Signals[self.requested].value if self.requested else 0
+        signum = comm.allreduce(mine, op=MPI.MAX)
+        if signum and self.requested is None:
+            self.requested = signal.Signals(signum).name  # as if it had come here too
+        return signal.Signals(signum).name if signum else None
+
+    def poll(self) -> None:
+        """Raise :class:`~h3d_fenicsx.stepping.StopNow` on every process if any process
+        was signalled (collective: call it where all processes pass together)."""
+        why = self.asked()
+        if why is not None:
+            raise StopNow(why)
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -59,6 +101,22 @@ class StopRequest:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         return False
+
+
+def stop_hint() -> str:
+    """How to stop this run with a checkpoint, for the start of its progress output."""
+    import os
+
+    ppid = os.getppid()
+    try:
+        parent = Path(f"/proc/{ppid}/comm").read_text().strip()
+    except OSError:
+        parent = ""
+    if parent in ("mpirun", "mpiexec", "prterun", "orterun", "prte"):
+        return (f"to stop with a checkpoint: kill -USR1 {ppid} (SIGUSR1 to mpirun; "
+                "SIGTERM or Ctrl-C to mpirun kill the ranks at once: the run then "
+                "continues from its last periodic checkpoint)")
+    return f"to stop with a checkpoint: Ctrl-C, or kill -TERM (or -USR1) {os.getpid()}"
 
 
 def continue_command(argv: list[str], output, ranks: int, program: str) -> str:
@@ -100,8 +158,9 @@ def checkpoint_or_stop(comm, stop: StopRequest, step: int, save, *, every: int |
     flags = comm.allreduce(int(wants_stop) | 2 * int(due and comm.rank == 0), op=MPI.BOR)
     if flags:
         path = save()
-        if flags & 1:
-            why = stop.requested or "the test hook"
+        # a signal during the write: the checkpoint just written is that of this step
+        why = stop.asked() or ("the test hook" if flags & 1 else None)
+        if why is not None:
             raise RunInterrupted(f"stopped after step {step} on {why}", path, step)
 
 

@@ -38,7 +38,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo, Timers
+from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo, StopNow, Timers
 
 __all__ = [
     "LoadStepper",
@@ -46,6 +46,7 @@ __all__ = [
     "StepFailure",
     "StepInfo",
     "StepSolver",
+    "StopNow",
     "Timers",
     "load_step_checks",
 ]
@@ -213,6 +214,11 @@ class StepSolver:
         snes.setJacobian(self._jacobian, self.problem.A, self.problem.P_mat)
         self._norms: list[float] = []
         snes.setMonitor(lambda _snes, _it, norm: self._norms.append(float(norm)))
+        #: Called before every residual evaluation of a solve (every process passes
+        #: there in lock-step); raises :class:`~h3d_fenicsx.stepping.StopNow` to stop.
+        #: None: no polls.
+        self.poll: Callable[[], None] | None = None
+        self._stop: StopNow | None = None
 
     def _jacobian(self, snes, x, J, P) -> None:
         """Assemble the Jacobian (SNES factorises it next, for its linear solve)."""
@@ -233,11 +239,25 @@ class StepSolver:
         """Residual at ``x`` with the material updated first (cf.
         ``dolfinx_external_operator.petsc.assemble_residual_with_callback``),
         plus the optional scaled out-of-balance vector."""
+        if self._stop_requested():
+            # An exception cannot leave a PETSc callback cleanly: a NaN residual ends
+            # the SNES solve at once (on every process), and :meth:`_solve` raises.
+            b.set(math.nan)
+            return
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         x.copy(self.du.x.petsc_vec)
         self.du.x.scatter_forward()
         self._timed_update(with_tangent=snes is None or not self._expect_convergence(snes))
         self._assemble_residual(x, b)
+
+    def _stop_requested(self) -> bool:
+        """Poll for a stop (collective); remember the :class:`StopNow` for :meth:`_solve`."""
+        if self._stop is None and self.poll is not None:
+            try:
+                self.poll()
+            except StopNow as stop:
+                self._stop = stop
+        return self._stop is not None
 
     def _expect_convergence(self, snes) -> bool:
         """Whether the iterate about to be evaluated is expected to end the solve.
@@ -406,6 +426,9 @@ class StepSolver:
         finally:
             if reference_norm is not None:
                 snes.setTolerances(*tolerances)
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            raise stop
         # ksp "preonly" with LU: one back-substitution per Newton iteration
         self.operator.counters.add("linear solves", snes.getIterationNumber())
         reason = snes.getConvergedReason()
@@ -583,3 +606,10 @@ class LoadStepper(StepController):
                          grow=grow, cut=cut, easy_iterations=easy_iterations,
                          max_event_rounds=max_event_rounds, log=log, timers=solver.timers,
                          counters=solver.operator.counters)
+
+    def set_poll(self, poll: Callable[[], None] | None) -> None:
+        """Poll for a stop at every event round and every residual evaluation: ``poll``
+        raises :class:`~h3d_fenicsx.stepping.StopNow` (on every process at once), the
+        step in progress is abandoned and the last committed one restored."""
+        self.poll = poll
+        self.problem.solver.poll = poll

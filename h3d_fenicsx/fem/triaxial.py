@@ -43,7 +43,13 @@ from mpi4py import MPI
 
 from h3d_fenicsx.fem.mesh import BOTTOM, LATERAL, TOP, read_specimen
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
+from h3d_fenicsx.fem.run_control import (
+    RunInterrupted,
+    StopNow,
+    StopRequest,
+    checkpoint_or_stop,
+    stop_hint,
+)
 from h3d_fenicsx.fem.solver import (
     LoadStepper,
     StepFailure,
@@ -321,9 +327,19 @@ def run_triaxial(
 
     Raises:
         StepFailure: The run collapsed; the outputs so far are written.
-        RunInterrupted: SIGINT/SIGTERM (or the hook): stopped at a committed step.
+        RunInterrupted: SIGINT/SIGTERM/SIGUSR1 (or the hook): stopped with a checkpoint
+            of the last committed step (:class:`~h3d_fenicsx.fem.run_control.StopRequest`).
         CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
+    with StopRequest(comm) as stop:
+        return _run_triaxial(comm, settings, material, initial_state, log, write_fields,
+                             metadata, restart, checkpoint_every, checkpoint_wall_s,
+                             interrupt_at_step, stop)
+
+
+def _run_triaxial(comm, settings, material, initial_state, log, write_fields, metadata,
+                  restart, checkpoint_every, checkpoint_wall_s, interrupt_at_step,
+                  stop: StopRequest):
     from h3d_fenicsx.fem import checkpoint as ckpt
     from h3d_fenicsx.fem.output import (
         FieldWriter,
@@ -374,6 +390,7 @@ def run_triaxial(
                           dt_min=settings.min_axial_step,
                           dt_max=settings.max_axial_step or settings.axial_step,
                           grow=settings.step_growth, log=log)
+    stepper.set_poll(stop.poll)
     if meta is None:
         ref = _isotropic_stage(spec, settings, initial_state, log)
         t0, first, rows, wall0 = 0.0, 1, [], 0.0
@@ -428,7 +445,8 @@ def run_triaxial(
     if meta is None:
         history.append(record(None))
     final = settings.final_axial_strain
-    last = {"t": t0, "step": first - 1, "saved_step": first - 1,
+    # A fresh run stopped before its first step still writes a checkpoint (of step 0).
+    last = {"t": t0, "step": first - 1, "saved_step": first - 1 if meta else -1,
             "saved_wall": time.perf_counter()}
 
     def save_checkpoint() -> Path:
@@ -473,26 +491,33 @@ def run_triaxial(
     # Setup without the solves of the isotropic stage (counted in their own timers).
     solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)
     spec.timers.add("setup", time.perf_counter() - t_start - solving)
-    with StopRequest() as stop:
-        t_run = time.perf_counter()
-        try:
-            stepper.run(t0, final, on_step=on_step, first_index=first)
-        except (StepFailure, RunInterrupted) as exc:
-            failure = exc
-        finally:
-            spec.timers.add("load stepping", time.perf_counter() - t_run)
-            t_out = time.perf_counter()
-            if fields is not None:
-                fields.write_final(history.rows[-1]["eps_a"])
-                fields.close()
-            cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
-                    if c in history.columns}
-            if comm.rank == 0 and len(cols["eps_a"]) > 1:
-                plot_history(out / "history.png", cols,
-                             title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
-            spec.timers.add("output", time.perf_counter() - t_out)
-        if not isinstance(failure, RunInterrupted) and last["saved_step"] != last["step"]:
-            save_checkpoint()  # the end of the run (or its last committed step)
+    log(stop_hint())
+    t_run = time.perf_counter()
+    try:
+        stepper.run(t0, final, on_step=on_step, first_index=first)
+    except (StepFailure, RunInterrupted, StopNow) as exc:
+        failure = exc
+    finally:
+        spec.timers.add("load stepping", time.perf_counter() - t_run)
+        t_out = time.perf_counter()
+        if fields is not None:
+            fields.write_final(history.rows[-1]["eps_a"])
+            fields.close()
+        cols = {c: history.column(c) for c in ("eps_a", "q", "p", "eps_v", "avg_void_ratio")
+                if c in history.columns}
+        if comm.rank == 0 and len(cols["eps_a"]) > 1:
+            plot_history(out / "history.png", cols,
+                         title=f"drained triaxial, p0 = {p0 / 1e3:g} kPa")
+        spec.timers.add("output", time.perf_counter() - t_out)
+    if not isinstance(failure, RunInterrupted) and last["saved_step"] != last["step"]:
+        save_checkpoint()  # the end of the run (or its last committed step)
+    why, where = (failure.why, f" (step {last['step'] + 1} abandoned)") \
+        if isinstance(failure, StopNow) else (None, "")
+    if failure is None:  # a signal after the last step: the outputs are complete
+        why, where = stop.asked(), " (the last step)"
+    if why is not None:
+        failure = RunInterrupted(f"stopped after step {last['step']} on {why}{where}",
+                                 Path(out) / ckpt.NAME, last["step"])
     if failure is not None:
         raise failure
     return {c: history.column(c) for c in columns}, spec, stepper
