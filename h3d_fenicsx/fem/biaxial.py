@@ -533,7 +533,12 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
             step, after a checkpoint of it (``history`` and ``specimen`` attached).
         CheckpointError: ``restart`` holds no usable checkpoint for this run.
     """
-    from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
+    from h3d_fenicsx.fem.run_control import (
+        RunInterrupted,
+        StopNow,
+        StopRequest,
+        checkpoint_or_stop,
+    )
 
     log = log or (lambda *a, **k: None)
     settings.validate()
@@ -620,14 +625,20 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
     failure = None
     # Signals stop the run at a committed step only when there is a checkpoint to write;
     # without one they keep their usual meaning (Ctrl-C stops at once).
-    with StopRequest() if checkpoints is not None else contextlib.nullcontext() as stop:
+    with StopRequest(comm) if checkpoints is not None else contextlib.nullcontext() as stop:
+        if stop is not None:  # act at once: the step in progress is abandoned
+            stepper.set_poll(stop.poll)
         try:
             stepper.run(t0, s.final_axial_strain, on_step=on_step, first_index=first)
-        except (StepFailure, RunInterrupted) as exc:
+        except (StepFailure, RunInterrupted, StopNow) as exc:
             failure = exc
         if (checkpoints is not None and not isinstance(failure, RunInterrupted)
                 and last["saved_step"] != last["step"]):
             save()  # the end of the run, or its last committed step
+        if isinstance(failure, StopNow):
+            failure = RunInterrupted(f"stopped after step {last['step']} on {failure.why} "
+                                     f"(step {last['step'] + 1} abandoned)",
+                                     Path(checkpoints) / "checkpoint", last["step"])
     history = {c: np.array([row[c] for row in rows], dtype=float) for c in columns}
     if failure is not None:
         failure.history, failure.specimen = history, spec

@@ -97,6 +97,14 @@ class StopRequest:
                 self._old[sig] = signal.signal(sig, self._handler)
         return self
 
+    def arm(self) -> None:
+        """Install the handlers again, where another library replaced them: gmsh's
+        ``initialize`` sets SIGINT to its default action (measured: the ranks then die
+        on SIGINT), so call this after reading or making a mesh with gmsh."""
+        if self._old and threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                signal.signal(sig, self._handler)
+
     def __exit__(self, *exc):
         for sig, old in self._old.items():
             signal.signal(sig, old)

@@ -131,8 +131,15 @@ class StepSolver:
         atol: Absolute residual tolerance relative to ``force_scale``.
         max_it: Newton iterations allowed per solve.
         prefix: PETSc options prefix (unique per solver).
-        linear_solver: ``"mumps"`` (default, parallel direct LU) or
-            ``"petsc"`` (serial only).
+        linear_solver: ``"mumps"`` (default): direct LU; on several ranks every rank
+            gathers the matrix and factorises it with sequential MUMPS (PETSc's
+            ``redundant`` PC), which gives the same numbers at every factorisation.
+            ``"mumps-distributed"``: distributed MUMPS, for large meshes; it is not
+            repeatable bit for bit (it assembles the ranks' contributions in the order
+            their messages arrive: on 2 ranks, one matrix of 2145 unknowns refactorised
+            12 times with one analysis gave 5 different solutions, redundant 1), so two
+            runs, or a run and its continuation from a checkpoint, can drift apart by
+            rounding. ``"petsc"``: PETSc's LU (serial only).
         internal: ``internal(test)`` returns the UFL internal virtual work; default
             ``int sigma : eps(test) dx`` (a mixed formulation, e.g.
             :mod:`h3d_fenicsx.fem.second_gradient`, supplies its own).
@@ -142,6 +149,7 @@ class StepSolver:
     #: An iterate is evaluated without the tangent when the quadratic estimate of its
     #: residual norm is below this fraction of the tolerance.
     CONVERGENCE_MARGIN = 0.1
+
 
     def __init__(
         self,
@@ -184,11 +192,23 @@ class StepSolver:
             "ksp_type": "preonly",
             "pc_type": "lu",  # the tangent is not symmetric after the peak
         }
-        if linear_solver == "mumps":
+        if linear_solver not in ("mumps", "mumps-distributed", "petsc"):
+            raise ValueError(f"linear_solver = {linear_solver!r}: use 'mumps', "
+                             "'mumps-distributed' or 'petsc'")
+        #: Every rank factorises the whole matrix (see ``linear_solver``).
+        self.redundant = (linear_solver == "mumps"
+                          and du.function_space.mesh.comm.size > 1)
+        if linear_solver != "petsc":
             options["pc_factor_mat_solver_type"] = "mumps"
-        elif linear_solver != "petsc":
-            raise ValueError(f"linear_solver = {linear_solver!r}: use 'mumps' or 'petsc'")
-        options.update(options_extra or {})
+        extra = dict(options_extra or {})
+        if self.redundant:
+            options.update(pc_type="redundant", redundant_ksp_type="preonly",
+                           redundant_pc_type="lu",
+                           redundant_pc_factor_mat_solver_type="mumps")
+            del options["pc_factor_mat_solver_type"]
+            extra = {("redundant_" + k if k.startswith("mat_mumps_") else k): v
+                     for k, v in extra.items()}
+        options.update(extra)
         self.problem = NonlinearProblem(
             f_form, du, bcs=list(bcs), J=j_form, petsc_options_prefix=prefix, petsc_options=options
         )
@@ -363,7 +383,7 @@ class StepSolver:
         """
         start = self.du.x.array.copy()
         options = PETSc.Options(self.problem.solver.getKSP().getOptionsPrefix() or "")
-        name = "mat_mumps_icntl_14"
+        name = ("redundant_" if self.redundant else "") + "mat_mumps_icntl_14"
         before = options.getString(name) if options.hasName(name) else None
         grown = False
         try:
@@ -371,7 +391,7 @@ class StepSolver:
                 result = self._solve(reference_norm)
                 if result.converged:
                     return result
-                info, workspace = self._failed_mumps_factorisation()
+                info, workspace = self._failed_mumps_factorisation(options, name)
                 if info:
                     # MUMPS cannot refactorise after a failed factorisation (INFOG(1) = -3
                     # at the next solve, seen): the next solve starts from a new factor.
@@ -402,10 +422,19 @@ class StepSolver:
     MUMPS_WORKSPACE_ERRORS = (-8, -9)
     MUMPS_MAX_WORKSPACE = 5000
 
-    def _failed_mumps_factorisation(self) -> tuple[int, int]:
+    def _failed_mumps_factorisation(self, options, name: str) -> tuple[int, int]:
         """``(INFOG(1), ICNTL(14))`` of a MUMPS factor whose factorisation failed, or
-        ``(0, 0)`` (none failed, or not MUMPS). INFOG is global: the same on every rank."""
-        pc = self.problem.solver.getKSP().getPC()
+        ``(0, 0)`` (none failed, or not MUMPS). INFOG is global: the same on every rank.
+
+        The factor inside the redundant PC is out of petsc4py's reach: a failed
+        factorisation there (the KSP's reason) counts as a want of workspace (-9).
+        """
+        ksp = self.problem.solver.getKSP()
+        pc = ksp.getPC()
+        if self.redundant:
+            if ksp.getConvergedReason() != PETSc.KSP.ConvergedReason.DIVERGED_PC_FAILED:
+                return 0, 0
+            return -9, int(options.getInt(name)) if options.hasName(name) else 20
         if pc.getFactorSolverType() != "mumps":
             return 0, 0
         factor = pc.getFactorMatrix()

@@ -362,6 +362,7 @@ def _run_triaxial(comm, settings, material, initial_state, log, write_fields, me
     comm.barrier()
     t_start = time.perf_counter()
     spec = TriaxialSpecimen(comm, settings, material)
+    stop.arm()  # the mesh was read with gmsh, which resets SIGINT
     op = spec.operator
     p0 = settings.confining_pressure
     n_cells = spec.mesh.topology.index_map(3).size_global
