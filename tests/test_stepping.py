@@ -187,3 +187,29 @@ def test_no_renewal_no_extra_solve():
     StepController(prob, dt=0.5, dt_min=0.5).run(0.0, 1.0)
     kinds = [c[0] for c in prob.calls if c[0] != "increment"]
     assert kinds == ["rest", "renew", "renew"]
+
+
+def test_a_stop_in_the_event_loop_restores_the_step_and_its_failure_count():
+    """StopNow from a poll in the event round of the second step, after one cut-back of
+    that step: the problem is back at the first step's state, n_failures as then."""
+    from h3d_fenicsx.stepping import StopNow
+
+    p = Scripted(fails=lambda t, dt: dt > 0.15, events_at={0.2})
+    c = StepController(p, dt=0.1, dt_min=0.01, grow=2.0, dt_max=0.4)
+    polls = []
+
+    def poll():
+        polls.append(p.t)
+        if p.t > 0.15:
+            raise StopNow("SIGTERM")
+
+    c.poll = poll
+    with pytest.raises(StopNow) as stop:
+        c.run(0.0, 1.0)
+    assert stop.value.why == "SIGTERM"
+    assert [round(s.t, 12) for s in c.history] == [0.1]  # the committed step
+    assert ("increment", 0.1, 0.2) in p.calls  # the cut back attempt of step 2
+    assert round(p.t, 12) == 0.1 and p.pending == 0 and p.committed_events == 0
+    assert p.calls[-1] == ("restore", p.t)  # the step in progress was restored
+    assert c.n_failures == 0  # the cut-back of the abandoned step is not counted
+    assert polls and round(polls[-1], 12) == 0.2  # the poll came in the event round
