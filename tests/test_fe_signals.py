@@ -92,21 +92,25 @@ def _rank_pids(mpirun_pid: int) -> list[int]:
     return sorted(pids)
 
 
-def _trigger(moment: str, n_steps: int, rng: random.Random):
-    """``(pattern of the line after which to signal, delay in s)`` for ``moment``."""
-    if moment == "step":  # inside one of the next steps: increment or event loop
+def _trigger(moment: str, n_steps: int, step_s: float, rng: random.Random):
+    """``(pattern of the line after which to signal, delay in s)`` for ``moment``;
+    ``step_s`` is the mean wall time of a step of the uninterrupted run."""
+    if moment == "step":  # inside the next step: its increment or its event loop
         k = rng.randint(2, n_steps - 2)
-        return rf"^step +{k} ", rng.uniform(0.0, 2.0)
+        return rf"^step +{k} ", rng.uniform(0.0, 0.9) * step_s
     if moment == "checkpoint":  # inside the second (paused) checkpoint write
         return r"h3d-test: checkpoint paused", rng.uniform(0.1, 0.8 * PAUSE)
     if moment == "final":  # after the last step: fields, plot, the last checkpoint
-        return rf"^step +{n_steps} ", rng.uniform(0.0, 0.5)
+        return rf"^step +{n_steps} ", rng.uniform(0.0, 0.3) * step_s
     raise ValueError(moment)
 
 
-def _interrupt(tmp_path, ranks, target, sig, moment, n_steps, rng):
+def _interrupt(tmp_path, ranks, target, sig, moment, reference, rng):
     """Start the demo, send ``sig`` to ``target`` at ``moment``; ``(exit status, output)``."""
-    pattern, delay = _trigger(moment, n_steps, rng)
+    rows = _history(reference)
+    n_steps = len(rows) - 1
+    step_s = (float(rows[-1]["wall_s"]) - float(rows[1]["wall_s"])) / (n_steps - 1)
+    pattern, delay = _trigger(moment, n_steps, step_s, rng)
     print(f"seed {SEED}: {signal.Signals(sig).name} to {target} ({ranks} rank(s)) "
           f"{delay:.2f} s after the line /{pattern}/")
     env = dict(os.environ)
@@ -175,8 +179,7 @@ CASES = [
 def test_a_signal_at_a_random_moment_then_continue_equals_the_uninterrupted_run(
         reference, tmp_path, ranks, target, sig, moment, request):
     rng = random.Random(f"{SEED}:{request.node.callspec.id}")
-    n_steps = len(_history(reference[ranks])) - 1
-    status, output = _interrupt(tmp_path, ranks, target, sig, moment, n_steps, rng)
+    status, output = _interrupt(tmp_path, ranks, target, sig, moment, reference[ranks], rng)
     name = signal.Signals(sig).name
     killed = target == "mpirun" and sig != signal.SIGUSR1
     if killed:
@@ -192,7 +195,7 @@ def test_a_signal_at_a_random_moment_then_continue_equals_the_uninterrupted_run(
         step = int(stopped.group(1))
         # the checkpoint is that of the last committed step, which history.csv ends with
         assert int(_history(tmp_path)[-1]["step"]) == step
-        print(f"stopped after step {step}: {output.splitlines()[-1] if output else ''}")
+        print(re.search(r"^interrupted: .*$", output, re.M).group(0))
     out = _continue(tmp_path, ranks, output)
     assert "continuing from the checkpoint of step" in out, out
     _assert_same_history(reference[ranks], tmp_path)

@@ -538,6 +538,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
         StopNow,
         StopRequest,
         checkpoint_or_stop,
+        stop_hint,
     )
 
     log = log or (lambda *a, **k: None)
@@ -628,6 +629,7 @@ def run_biaxial(comm, settings: BiaxialSettings, material: Material,
     with StopRequest(comm) if checkpoints is not None else contextlib.nullcontext() as stop:
         if stop is not None:  # act at once: the step in progress is abandoned
             stepper.set_poll(stop.poll)
+            log(stop_hint())
         try:
             stepper.run(t0, s.final_axial_strain, on_step=on_step, first_index=first)
         except (StepFailure, RunInterrupted, StopNow) as exc:

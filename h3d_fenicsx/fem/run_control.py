@@ -182,7 +182,10 @@ def add_restart_arguments(parser, default_output: str) -> None:
     group.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                        help="write a checkpoint every N load steps [default: every "
                             "--checkpoint-minutes of wall time]; one is always written at "
-                            "the end, after a failure, and on SIGINT/SIGTERM/SIGUSR1")
+                            "the end, after a failure, and on a stop: SIGUSR1 to mpirun, or "
+                            "SIGINT/SIGTERM/SIGUSR1 to the run's processes (SIGINT/SIGTERM "
+                            "to mpirun kill the ranks at once: the run continues from its "
+                            "last checkpoint)")
     group.add_argument("--checkpoint-minutes", type=float, default=10.0, metavar="M",
                        help="wall time between checkpoints when --checkpoint-every is not "
                             "given")
