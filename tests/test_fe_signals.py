@@ -213,3 +213,56 @@ def test_stop_request_poll_raises_on_every_rank_only_when_signalled():
             stop.poll()
     assert raised.value.why == "SIGUSR1"
     assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # restored on exit
+
+
+#: One elastic solve repeated with fresh factorisations on 2 ranks (run by mpirun).
+_REPEAT_SCRIPT = r"""
+import hashlib, sys
+import numpy as np
+from dolfinx import fem, mesh
+from mpi4py import MPI
+from h3d_fenicsx.fem.operator import MaterialOperator
+from h3d_fenicsx.fem.solver import StepSolver
+from h3d_fenicsx.law.elastic import LinearElastic
+
+comm = MPI.COMM_WORLD
+msh = mesh.create_box(comm, [[0, 0, 0], [1, 1, 2]], [6, 6, 12], mesh.CellType.tetrahedron)
+V = fem.functionspace(msh, ("Lagrange", 2, (3,)))
+du = fem.Function(V)
+op = MaterialOperator(msh, LinearElastic(30e6, 0.3), du, quadrature_degree=2)
+fdim = msh.topology.dim - 1
+def on(z):
+    return fem.locate_dofs_topological(
+        V, fdim, mesh.locate_entities_boundary(msh, fdim, lambda x: np.isclose(x[2], z)))
+top = fem.Function(V)
+top.interpolate(lambda x: np.vstack([1e-4 * x[1], 0 * x[0], -1e-3 + 0 * x[0]]))
+bcs = [fem.dirichletbc(np.zeros(3), on(0.0), V), fem.dirichletbc(top, on(2.0))]
+solver = StepSolver(op, du, lambda v: 0, bcs, force_scale=1e4, linear_solver=sys.argv[1])
+digests = set()
+for _ in range(int(sys.argv[2])):
+    solver.problem.solver.getKSP().getPC().reset()  # a new factorisation each time
+    du.x.array[:] = 0.0
+    assert solver.solve().converged
+    local = hashlib.sha256(du.x.array[: V.dofmap.index_map.size_local * 3].tobytes())
+    digests.add("".join(comm.allgather(local.hexdigest())))
+if comm.rank == 0:
+    print("distinct", len(digests))
+"""
+
+
+@pytest.mark.slow
+def test_the_default_direct_solver_is_repeatable_bit_for_bit_on_two_ranks(tmp_path):
+    """Fresh factorisations of one matrix give one solution with ``"mumps"`` (redundant
+    on several ranks); distributed MUMPS is reported, not checked: its differences
+    depend on the order in which messages arrive."""
+    script = tmp_path / "repeat.py"
+    script.write_text(_REPEAT_SCRIPT)
+    found = {}
+    for name in ("mumps", "mumps-distributed"):
+        r = subprocess.run(["mpirun", "-n", "2", sys.executable, str(script), name, "8"],
+                           capture_output=True, text=True, timeout=600,
+                           env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert r.returncode == 0, r.stdout + r.stderr
+        found[name] = int(re.search(r"distinct (\d+)", r.stdout).group(1))
+    print(f"distinct solutions of 8 factorisations on 2 ranks: {found}")
+    assert found["mumps"] == 1
