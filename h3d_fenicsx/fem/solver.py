@@ -432,7 +432,7 @@ class StepSolver:
         ksp = self.problem.solver.getKSP()
         pc = ksp.getPC()
         if self.redundant:
-            if ksp.getConvergedReason() != PETSc.KSP.ConvergedReason.DIVERGED_PC_FAILED:
+            if ksp.getConvergedReason() != PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED:
                 return 0, 0
             return -9, int(options.getInt(name)) if options.hasName(name) else 20
         if pc.getFactorSolverType() != "mumps":
