@@ -96,7 +96,7 @@ def _trigger(moment: str, n_steps: int, step_s: float, rng: random.Random):
     """``(pattern of the line after which to signal, delay in s)`` for ``moment``;
     ``step_s`` is the mean wall time of a step of the uninterrupted run."""
     if moment == "step":  # inside the next step: its increment or its event loop
-        k = rng.randint(2, n_steps - 2)
+        k = rng.randint(3, n_steps - 2)  # after the first checkpoint (of step 2)
         return rf"^step +{k} ", rng.uniform(0.0, 0.9) * step_s
     if moment == "checkpoint":  # inside the second (paused) checkpoint write
         return r"h3d-test: checkpoint paused", rng.uniform(0.1, 0.8 * PAUSE)
