@@ -38,7 +38,13 @@ import numpy as np
 from dolfinx import fem
 
 from h3d_fenicsx.fem import checkpoint as ckpt
-from h3d_fenicsx.fem.run_control import RunInterrupted, StopRequest, checkpoint_or_stop
+from h3d_fenicsx.fem.run_control import (
+    RunInterrupted,
+    StopNow,
+    StopRequest,
+    checkpoint_or_stop,
+    stop_hint,
+)
 from h3d_fenicsx.fem.solver import LoadStepper, StepFailure, StepInfo, StepSolver, Timers
 
 __all__ = [
@@ -478,53 +484,76 @@ def run_loading(specimen: Specimen, load: Callable[[float, float], None], steps:
     observers = [*observers, *([Progress()] if log is not None else [])]
     log = log or (lambda *a, **k: None)
     spec = specimen
-    meta = checkpoints.open(spec.comm) if checkpoints is not None else None
+    if checkpoints is not None:
+        checkpoints.open(spec.comm)  # a checkpoint of another run is refused before any work
     columns = ["step", *spec.columns, "newton_iterations", f"d_{steps.parameter}", "attempts",
                "event_rounds", "events", "reequilibration_cuts", "wall_s",
                *(f"avg_{k}" for k in spec.operator.material.quantity_names)]
     run = LoadingRun(spec, steps, steps.stepper(spec.solver, spec.unknowns, load, log=log),
                      {}, [], columns, log=log)
-    if meta is None:
-        run.ref = start()
-        wall0 = 0.0
-        run.rows.append(_row(run, None, wall0, started))
-    else:
-        checkpoints.read(run)
-        wall0 = run.rows[-1]["wall_s"]
-        log(f"continuing from the checkpoint of step {run.step} in {run.restarted_from} "
-            f"({steps.what} {100 * run.rows[-1][steps.parameter]:.4g} %)")
-    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)  # of the start
-    spec.timers.add("setup", time.perf_counter() - started - solving)
-    _each(spec, observers, "start", run)
-
-    def on_step(info: StepInfo) -> None:
-        row = _row(run, info, wall0, started)
-        run.rows.append(row)
-        run.t, run.step = info.t, info.index
-        _each(spec, observers, "row", run, row, info)
-        if checkpoints is not None:
-            checkpoints.after_step(run, stop)
-
-    failure = None
-    # Signals stop the run at a committed step only when there is a checkpoint to write.
+    # Signals stop the run only when there is a checkpoint to write (else Ctrl-C stops at
+    # once, as usual). A signal is only noted; every process polls at each Newton residual
+    # and event round, together: the step in progress is abandoned, the last committed
+    # one restored and written (a signal during the start acts at the first poll).
     writes = checkpoints is not None and checkpoints.folder is not None
-    with StopRequest() if writes else contextlib.nullcontext() as stop:
+    with StopRequest(spec.comm) if writes else contextlib.nullcontext() as stop:
+        wall0 = _begin(run, checkpoints, start, started)
+        _each(spec, observers, "start", run)
+
+        def on_step(info: StepInfo) -> None:
+            row = _row(run, info, wall0, started)
+            run.rows.append(row)
+            run.t, run.step = info.t, info.index
+            _each(spec, observers, "row", run, row, info)
+            if checkpoints is not None:
+                checkpoints.after_step(run, stop)
+
+        failure = None
         t_run = time.perf_counter()
         if writes:
             checkpoints.saved_wall = t_run  # the wall-time cadence starts with the stepping
+            run.stepper.set_poll(stop.poll)
+            log(stop_hint())
         try:
             run.stepper.run(run.t, steps.final, on_step=on_step, first_index=run.step + 1)
-        except (StepFailure, RunInterrupted) as exc:
+        except (StepFailure, RunInterrupted, StopNow) as exc:
             failure = exc
         finally:
             spec.timers.add("load stepping", time.perf_counter() - t_run)
             _each(spec, observers, "finish", run)
         if writes and not isinstance(failure, RunInterrupted):
             checkpoints.at_end(run)  # the end of the run, or its last committed step
+            why, where = (failure.why, f" (step {run.step + 1} abandoned)") \
+                if isinstance(failure, StopNow) else (None, "")
+            if failure is None:  # a signal after the last step: the outputs are complete
+                why, where = stop.asked(), " (the last step)"
+            if why is not None:
+                failure = RunInterrupted(f"stopped after step {run.step} on {why}{where}",
+                                         Path(checkpoints.folder) / ckpt.NAME, run.step)
     if failure is not None:
         failure.history, failure.specimen = run.history, spec
         raise failure
     return run
+
+
+def _begin(run: LoadingRun, checkpoints: Checkpoints | None, start: Callable[[], dict],
+           started: float) -> float:
+    """The start of the specimen, or the continuation from its checkpoint; the wall time
+    of the run before this process (the ``wall_s`` of the last row continued from)."""
+    spec = run.specimen
+    if checkpoints is None or checkpoints.meta is None:
+        run.ref = start()
+        wall0 = 0.0
+        run.rows.append(_row(run, None, wall0, started))
+    else:
+        checkpoints.read(run)
+        wall0 = run.rows[-1]["wall_s"]
+        run.log(f"continuing from the checkpoint of step {run.step} in "
+                f"{run.restarted_from} ({run.steps.what} "
+                f"{100 * run.rows[-1][run.steps.parameter]:.4g} %)")
+    solving = sum(spec.timers.get(k, 0.0) for k in SOLVE_TIMERS)  # of the start
+    spec.timers.add("setup", time.perf_counter() - started - solving)
+    return wall0
 
 
 def _row(run: LoadingRun, info: StepInfo | None, wall0: float, started: float) -> dict:

@@ -20,6 +20,7 @@ state.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -37,7 +38,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from h3d_fenicsx.fem.operator import MaterialOperator, mandel_strain
-from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo, Timers
+from h3d_fenicsx.stepping import Attempt, StepController, StepFailure, StepInfo, StopNow, Timers
 
 __all__ = [
     "LoadStepper",
@@ -45,6 +46,7 @@ __all__ = [
     "StepFailure",
     "StepInfo",
     "StepSolver",
+    "StopNow",
     "Timers",
 ]
 
@@ -102,8 +104,15 @@ class StepSolver:
         atol: Absolute residual tolerance relative to ``force_scale``.
         max_it: Newton iterations allowed per solve.
         prefix: PETSc options prefix (unique per solver).
-        linear_solver: ``"mumps"`` (default, parallel direct LU) or
-            ``"petsc"`` (serial only).
+        linear_solver: ``"mumps"`` (default): direct LU; on several ranks every rank
+            gathers the matrix and factorises it with sequential MUMPS (PETSc's
+            ``redundant`` PC), which gives the same numbers at every factorisation.
+            ``"mumps-distributed"``: distributed MUMPS, for large meshes; it is not
+            repeatable bit for bit (it assembles the ranks' contributions in the order
+            their messages arrive: on 2 ranks, one matrix of 2145 unknowns refactorised
+            12 times with one analysis gave 5 different solutions, redundant 1), so two
+            runs, or a run and its continuation from a checkpoint, can drift apart by
+            rounding. ``"petsc"``: PETSc's LU (serial only).
         internal: ``internal(test)`` returns the UFL internal virtual work; default
             ``int sigma : eps(test) dx`` (a mixed formulation, e.g.
             :mod:`h3d_fenicsx.fem.second_gradient`, supplies its own).
@@ -113,6 +122,7 @@ class StepSolver:
     #: An iterate is evaluated without the tangent when the quadratic estimate of its
     #: residual norm is below this fraction of the tolerance.
     CONVERGENCE_MARGIN = 0.1
+
 
     def __init__(
         self,
@@ -155,11 +165,23 @@ class StepSolver:
             "ksp_type": "preonly",
             "pc_type": "lu",  # the tangent is not symmetric after the peak
         }
-        if linear_solver == "mumps":
+        if linear_solver not in ("mumps", "mumps-distributed", "petsc"):
+            raise ValueError(f"linear_solver = {linear_solver!r}: use 'mumps', "
+                             "'mumps-distributed' or 'petsc'")
+        #: Every rank factorises the whole matrix (see ``linear_solver``).
+        self.redundant = (linear_solver == "mumps"
+                          and du.function_space.mesh.comm.size > 1)
+        if linear_solver != "petsc":
             options["pc_factor_mat_solver_type"] = "mumps"
-        elif linear_solver != "petsc":
-            raise ValueError(f"linear_solver = {linear_solver!r}: use 'mumps' or 'petsc'")
-        options.update(options_extra or {})
+        extra = dict(options_extra or {})
+        if self.redundant:
+            options.update(pc_type="redundant", redundant_ksp_type="preonly",
+                           redundant_pc_type="lu",
+                           redundant_pc_factor_mat_solver_type="mumps")
+            del options["pc_factor_mat_solver_type"]
+            extra = {("redundant_" + k if k.startswith("mat_mumps_") else k): v
+                     for k, v in extra.items()}
+        options.update(extra)
         self.problem = NonlinearProblem(
             f_form, du, bcs=list(bcs), J=j_form, petsc_options_prefix=prefix, petsc_options=options
         )
@@ -185,6 +207,11 @@ class StepSolver:
         snes.setJacobian(self._jacobian, self.problem.A, self.problem.P_mat)
         self._norms: list[float] = []
         snes.setMonitor(lambda _snes, _it, norm: self._norms.append(float(norm)))
+        #: Called before every residual evaluation of a solve (every process passes
+        #: there in lock-step); raises :class:`~h3d_fenicsx.stepping.StopNow` to stop.
+        #: None: no polls.
+        self.poll: Callable[[], None] | None = None
+        self._stop: StopNow | None = None
 
     def _jacobian(self, snes, x, J, P) -> None:
         """Assemble the Jacobian (SNES factorises it next, for its linear solve)."""
@@ -205,11 +232,25 @@ class StepSolver:
         """Residual at ``x`` with the material updated first (cf.
         ``dolfinx_external_operator.petsc.assemble_residual_with_callback``),
         plus the optional scaled out-of-balance vector."""
+        if self._stop_requested():
+            # An exception cannot leave a PETSc callback cleanly: a NaN residual ends
+            # the SNES solve at once (on every process), and :meth:`_solve` raises.
+            b.set(math.nan)
+            return
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         x.copy(self.du.x.petsc_vec)
         self.du.x.scatter_forward()
         self._timed_update(with_tangent=snes is None or not self._expect_convergence(snes))
         self._assemble_residual(x, b)
+
+    def _stop_requested(self) -> bool:
+        """Poll for a stop (collective); remember the :class:`StopNow` for :meth:`_solve`."""
+        if self._stop is None and self.poll is not None:
+            try:
+                self.poll()
+            except StopNow as stop:
+                self._stop = stop
+        return self._stop is not None
 
     def _expect_convergence(self, snes) -> bool:
         """Whether the iterate about to be evaluated is expected to end the solve.
@@ -315,7 +356,7 @@ class StepSolver:
         """
         start = self.du.x.array.copy()
         options = PETSc.Options(self.problem.solver.getKSP().getOptionsPrefix() or "")
-        name = "mat_mumps_icntl_14"
+        name = ("redundant_" if self.redundant else "") + "mat_mumps_icntl_14"
         before = options.getString(name) if options.hasName(name) else None
         grown = False
         try:
@@ -323,7 +364,7 @@ class StepSolver:
                 result = self._solve(reference_norm)
                 if result.converged:
                     return result
-                info, workspace = self._failed_mumps_factorisation()
+                info, workspace = self._failed_mumps_factorisation(options, name)
                 if info:
                     # MUMPS cannot refactorise after a failed factorisation (INFOG(1) = -3
                     # at the next solve, seen): the next solve starts from a new factor.
@@ -354,10 +395,19 @@ class StepSolver:
     MUMPS_WORKSPACE_ERRORS = (-8, -9)
     MUMPS_MAX_WORKSPACE = 5000
 
-    def _failed_mumps_factorisation(self) -> tuple[int, int]:
+    def _failed_mumps_factorisation(self, options, name: str) -> tuple[int, int]:
         """``(INFOG(1), ICNTL(14))`` of a MUMPS factor whose factorisation failed, or
-        ``(0, 0)`` (none failed, or not MUMPS). INFOG is global: the same on every rank."""
-        pc = self.problem.solver.getKSP().getPC()
+        ``(0, 0)`` (none failed, or not MUMPS). INFOG is global: the same on every rank.
+
+        The factor inside the redundant PC is out of petsc4py's reach: a failed
+        factorisation there (the KSP's reason) counts as a want of workspace (-9).
+        """
+        ksp = self.problem.solver.getKSP()
+        pc = ksp.getPC()
+        if self.redundant:
+            if ksp.getConvergedReason() != PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED:
+                return 0, 0
+            return -9, int(options.getInt(name)) if options.hasName(name) else 20
         if pc.getFactorSolverType() != "mumps":
             return 0, 0
         factor = pc.getFactorMatrix()
@@ -378,6 +428,9 @@ class StepSolver:
         finally:
             if reference_norm is not None:
                 snes.setTolerances(*tolerances)
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            raise stop
         # ksp "preonly" with LU: one back-substitution per Newton iteration
         self.operator.counters.add("linear solves", snes.getIterationNumber())
         reason = snes.getConvergedReason()
@@ -555,3 +608,10 @@ class LoadStepper(StepController):
                          grow=grow, cut=cut, easy_iterations=easy_iterations,
                          max_event_rounds=max_event_rounds, log=log, timers=solver.timers,
                          counters=solver.operator.counters)
+
+    def set_poll(self, poll: Callable[[], None] | None) -> None:
+        """Poll for a stop at every event round and every residual evaluation: ``poll``
+        raises :class:`~h3d_fenicsx.stepping.StopNow` (on every process at once), the
+        step in progress is abandoned and the last committed one restored."""
+        self.poll = poll
+        self.problem.solver.poll = poll
