@@ -31,9 +31,12 @@ What it does, from top to bottom:
    (options, parameters, mesh checksum, versions) and ``checkpoint/`` (every
    ``--checkpoint-every`` steps or ``--checkpoint-minutes``, and at the end).
 
-Long runs: Ctrl-C or SIGTERM stops the run at the next committed step, writes a
-checkpoint and the outputs, prints the command that continues it
-(``--restart RESULTS``) and exits with status 3.
+Long runs: SIGUSR1 to ``mpirun`` (or Ctrl-C / SIGTERM to a serial run or to the
+ranks) stops the run at once on every rank: the step in progress is abandoned, a
+checkpoint of the last committed step and the outputs are written, the command that
+continues it (``--restart RESULTS``) is printed, and the demo exits with status 3.
+Ctrl-C or SIGTERM to ``mpirun`` itself kills the ranks at once (Open MPI): the run then
+continues from its last periodic checkpoint (every 10 minutes by default).
 
 Signs in the outputs follow soil mechanics: compression positive. A run that
 collapses exits with status 1 and keeps what it wrote; a bad input exits with 2.
