@@ -258,6 +258,7 @@ def test_manifest_gives_type_and_e0_of_a_csv_file(tmp_path):
 # -- the round trip --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
     """Known parameters at three pressures, 1 % noise, fitted from starts 30 % above and
     below (the two fits run at once, one job each: --jobs 1 and 2 give the same fit)."""
@@ -299,6 +300,7 @@ def test_synthetic_round_trip_from_30_percent_above_and_below(tmp_path):
         assert "kt_over_kn" in md and "| synthetic_p400 |" in md
 
 
+@pytest.mark.slow
 def test_kfs_and_csv_and_jobs_give_the_same_fit(tmp_path):
     csvs = [write_csv_copy(f, tmp_path / f"{f.stem}.csv") for f in SYN[1:2]]
     cols = ["--columns", "eps_a=ea,eps_v=4,q=q_Pa,p=5,e=void", "--units", "fraction,Pa"]

@@ -366,6 +366,7 @@ def demo_results(files):
     return table, _results(table)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", [c[0] for c in DEMO_CASES])
 def test_demo_bad_input(case, demo_results):
     table, results = demo_results

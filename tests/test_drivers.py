@@ -387,6 +387,7 @@ def test_h3d_invariants_along_a_drained_path():
     assert worst["pending"] == 0  # every committed step leaves no uncommitted event
 
 
+@pytest.mark.slow
 def test_h3d_one_implicit_substep_is_converged():
     # The implicit sub-step keeps the balance row (9c) exact, so refining the kernel
     # integration within a load step hardly moves the drained curve: one sub-step per

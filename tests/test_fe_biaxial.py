@@ -182,6 +182,7 @@ def test_theory_angles_from_a_known_peak():
     assert a["arthur_deg"] == pytest.approx(57.5)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 def test_demo_interrupted_and_continued_equals_the_uninterrupted_run(tmp_path):
     # Exit status 3 and the command that continues the run; the continued history equals
@@ -222,6 +223,7 @@ def test_demo_interrupted_and_continued_equals_the_uninterrupted_run(tmp_path):
         assert message in lines[-1] and lines[-1].startswith("error: "), lines
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the study in a subprocess")
 def test_study_resumes_an_interrupted_run_and_keeps_finished_ones(tmp_path):
     import os

@@ -83,6 +83,7 @@ def test_sigterm_stops_at_a_committed_step_and_the_restart_continues_exactly(ref
     _same_history(reference[1], tmp_path)
 
 
+@pytest.mark.slow
 def test_sigusr1_to_mpirun_stops_both_ranks_and_the_restart_continues_exactly(reference,
                                                                                tmp_path):
     proc = subprocess.Popen(_command(tmp_path, ranks=2), stdout=subprocess.PIPE,
@@ -100,6 +101,7 @@ def test_sigusr1_to_mpirun_stops_both_ranks_and_the_restart_continues_exactly(re
     _same_history(reference[2], tmp_path)
 
 
+@pytest.mark.slow
 def test_test_hook_on_two_ranks(reference, tmp_path):
     r = _run(tmp_path, ranks=2, env={"H3D_TEST_INTERRUPT_AT_STEP": "5"})
     assert r.returncode != 0 and "stopped after step 5" in r.stdout, r.stdout + r.stderr
@@ -111,6 +113,7 @@ def test_test_hook_on_two_ranks(reference, tmp_path):
     assert r.returncode == 2 and "n ranks: 2 in the checkpoint, 1 in this run" in r.stdout
 
 
+@pytest.mark.slow
 def test_sigkill_while_writing_leaves_the_previous_checkpoint(reference, tmp_path):
     """Killed (SIGKILL) inside the second checkpoint write: the first one stands."""
     proc = subprocess.Popen(_command(tmp_path, "--checkpoint-every", "3"),

@@ -205,6 +205,7 @@ def test_a_diverged_demo_exits_1_with_its_outputs(tmp_path):
         assert (tmp_path / name).is_file(), name
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 def test_small_D_on_coarse_cells_gets_more_mumps_workspace(tmp_path):
     # D = 3.5 N on the n = 4 mesh: MUMPS' first factorisation fails for want of

@@ -171,6 +171,7 @@ def test_demo_rejects_bad_input_before_the_mesh(args, message, tmp_path):
     assert "cells" not in result.stdout  # failed before the mesh was read
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs mpirun itself")
 def test_quick_demo_under_mpirun(tmp_path):
     result = run_demo(tmp_path, "--quick", "--final-strain", "3", ranks=2, timeout=600)

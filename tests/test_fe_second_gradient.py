@@ -104,6 +104,7 @@ def test_homogeneous_strain_is_exact_on_triangles(comm, preloaded, law):
     _check_exact(solver, dw, exact, G, 0.1)
 
 
+@pytest.mark.slow
 def test_homogeneous_strain_is_exact_on_hexahedra(comm, preloaded):
     material, state = preloaded
     msh = dmesh.create_box(comm, [[0.0, 0.0, 0.0], [0.05, 0.05, 0.1]], [1, 1, 2],

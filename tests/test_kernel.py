@@ -579,6 +579,7 @@ def test_quantities_follow_the_meso_state(name, buckling):
     assert np.all(expected["sliding_fraction"] > 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("general", [False, True])
 def test_threaded_update_is_bitwise_the_serial_one(general):
     # issue 12, item 4: the thread-parallel loop over points computes every point with the
