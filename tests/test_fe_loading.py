@@ -209,6 +209,7 @@ def _demo(out, *args, env=None):
                           env={**os.environ, **(env or {})})
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs the demo in a subprocess")
 def test_footing_demo_interrupted_and_continued_equals_the_uninterrupted_run(tmp_path):
     full = _demo(tmp_path / "full")
