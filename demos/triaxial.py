@@ -32,7 +32,7 @@ What it does, from top to bottom:
    ``--checkpoint-every`` steps or ``--checkpoint-minutes``, and at the end).
 
 Long runs: SIGUSR1 to ``mpirun`` (or Ctrl-C / SIGTERM to a serial run or to the
-ranks) stops the run at once on every rank: the step in progress is abandoned, a
+ranks) stops the run at once on every rank: the current step is abandoned, a
 checkpoint of the last committed step and the outputs are written, the command that
 continues it (``--restart RESULTS``) is printed, and the demo exits with status 3.
 Ctrl-C or SIGTERM to ``mpirun`` itself kills the ranks at once (Open MPI): the run then

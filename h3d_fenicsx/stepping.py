@@ -88,7 +88,7 @@ class SteppedProblem(Protocol):
 
 
 class StopNow(Exception):
-    """A stop was asked for (a signal): the step in progress is abandoned.
+    """A stop was asked for (a signal): the current step is abandoned.
 
     Raised by a poll at a point that every process passes in lock-step (a residual
     evaluation, an event round), on every process at once. :meth:`StepController.try_step`

@@ -1,4 +1,4 @@
-"""demos/biaxial_d_study.py's comparison of the two finest meshes (issue 13, item 4)."""
+"""demos/biaxial_d_study.py's comparison of the two finest meshes ."""
 
 import importlib.util
 import json

@@ -457,7 +457,7 @@ def test_h3d_cli_gives_the_python_numbers(tmp_path):
 
 @pytest.mark.slow
 def test_h3d_fe_demo_fidelity_within_2_percent_of_the_fine_reference():
-    # Issue 4's fidelity target for the FE demo's settings (read from the demo): the
+    # The fidelity target for the FE demo's settings (read from the demo): the
     # material point with the shipped law at the demo's axial increment, loading along
     # the specimen axis x3, stays within 2 % of the peak of the fine reference
     # (turned:48x48x48+sym at 1e-4) along the whole curve, with no one-step drop of q

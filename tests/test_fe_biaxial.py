@@ -46,7 +46,7 @@ def _with_weak_zone(states):
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")
 def test_weakened_specimen_one_rank_equals_two_ranks(comm, states):
-    # Not homogeneous: the weaker zone localises the buckling. Issue 13, item 6: the
+    # Not homogeneous: the weaker zone localises the buckling. The
     # same history to 1e-8 up to the peak, the force within 1e-4 after it.
     settings = BiaxialSettings(nx=2, ny=4, D=100.0, final_axial_strain=0.03,
                                axial_step=1e-3, step_growth=1.0, min_axial_step=1e-5)
@@ -129,7 +129,7 @@ def test_band_measure_finds_a_known_band():
 @pytest.mark.slow
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="mpi: runs mpirun itself")
 def test_quick_demo_one_rank_equals_two_ranks(tmp_path):
-    # Issue 13, item 6: the regularised biaxial --quick on 1 and 2 ranks, to 1e-8 up to
+    # The regularised biaxial --quick on 1 and 2 ranks, to 1e-8 up to
     # the peak, the force within 1e-4 after it, and the same band (the --quick mesh is
     # fine enough for the default D's band to form: this must not pass without one).
     runs = {}

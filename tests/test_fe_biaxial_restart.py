@@ -1,4 +1,4 @@
-"""Checkpoint and restart of the biaxial run (issue 13, item 4: the mesh study continues
+"""Checkpoint and restart of the biaxial run (the mesh study continues
 its long runs): a continued run equals the uninterrupted one, with the plain and the
 mixed second-gradient formulation. Runs serially and under ``mpirun -n 2``.
 

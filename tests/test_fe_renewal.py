@@ -1,4 +1,4 @@
-"""Renewal ``turnover`` (issue 11) in the FE solve: the homogeneous specimen is the
+"""Renewal ``turnover`` in the FE solve: the homogeneous specimen is the
 material point step for step, and 1 rank = 2 ranks, as for the published law."""
 
 import numpy as np

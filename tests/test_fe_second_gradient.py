@@ -130,8 +130,8 @@ def test_unknown_counts_on_triangles(comm):
 
 
 def test_tetrahedra_are_refused_and_why(comm):
-    # On tetrahedra DG0 multipliers outnumber the u and v unknowns together (issue 13:
-    # cylinder_n3, 3564 against 3216): counted from the topology, then refused.
+    # On tetrahedra DG0 multipliers outnumber the u and v unknowns together
+    # (cylinder_n3: 3564 against 3216): counted from the topology, then refused.
     from h3d_fenicsx.fem.mesh import read_specimen
 
     msh = read_specimen(MESHES / "cylinder_n3.msh", comm)[0]

@@ -1,4 +1,4 @@
-"""The initial void ratio as a field in the FE model (issue 13, item 2)."""
+"""The initial void ratio as a field in the FE model."""
 
 import numpy as np
 import pytest

@@ -582,7 +582,7 @@ def test_quantities_follow_the_meso_state(name, buckling):
 @pytest.mark.slow
 @pytest.mark.parametrize("general", [False, True])
 def test_threaded_update_is_bitwise_the_serial_one(general):
-    # issue 12, item 4: the thread-parallel loop over points computes every point with the
+    # The thread-parallel loop over points computes every point with the
     # same code, so stress, tangent and state are bitwise equal (and stay so with events)
     mats = [material("turned:6x6x8", event_mode=True, threads=t) for t in (False, True)]
     for m in mats:

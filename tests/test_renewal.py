@@ -53,7 +53,7 @@ def test_published_law_has_no_renewal_block_and_is_never_touched():
     assert mat.state_size == K.NX + K.NF * mat.orientations.size and not mat.renews
     # with the renewal: one weight per meso-structure and the strain of the last renewal
     k = mat.orientations.size
-    assert material().state_size == K.NX + (K.NF + 1) * k + 6  # issue 11: <= 2 more per meso
+    assert material().state_size == K.NX + (K.NF + 1) * k + 6  # at most 2 more per meso-structure
     res = isotropic_then_drained(mat, P0, 0.01, 1e-3, options=AXI)
     s = res.state.copy()
     assert mat.commit_renewal(res.state) == 0
@@ -335,7 +335,7 @@ def test_material_point_agrees_with_the_independent_reference(name, e0, eps_max)
 
 
 def test_loose_contracts_and_hardens_dense_peaks_and_dilates():
-    """Issue 11, item 2: without a critical state line among the inputs, a loose
+    """Without a critical state line among the inputs, a loose
     specimen contracts and hardens (no drained peak), a dense one peaks and dilates."""
     loose = isotropic_then_drained(material(params=KFS.with_overrides(e0=1.00)), P0, 0.25,
                                    1e-3, options=AXI)

@@ -210,6 +210,6 @@ def test_a_stop_in_the_event_loop_restores_the_step_and_its_failure_count():
     assert [round(s.t, 12) for s in c.history] == [0.1]  # the committed step
     assert ("increment", 0.1, 0.2) in p.calls  # the cut back attempt of step 2
     assert round(p.t, 12) == 0.1 and p.pending == 0 and p.committed_events == 0
-    assert p.calls[-1] == ("restore", p.t)  # the step in progress was restored
+    assert p.calls[-1] == ("restore", p.t)  # the current step was restored
     assert c.n_failures == 0  # the cut-back of the abandoned step is not counted
     assert polls and round(polls[-1], 12) == 0.2  # the poll came in the event round

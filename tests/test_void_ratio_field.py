@@ -1,4 +1,4 @@
-"""Void-ratio fields as functions of the coordinates (issue 13, item 2); no FE needed."""
+"""Void-ratio fields as functions of the coordinates; no FE needed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Per-point initial void ratio (issue 13, item 2) at the level of the law.
+"""Per-point initial void ratio at the level of the law.
 
 A batch of points with different e0 must give, point by point, exactly what a material
 whose parameters carry that e0 gives: the per-point reference (alpha0, V_d12(alpha0))

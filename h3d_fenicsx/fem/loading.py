@@ -493,7 +493,7 @@ def run_loading(specimen: Specimen, load: Callable[[float, float], None], steps:
                      {}, [], columns, log=log)
     # Signals stop the run only when there is a checkpoint to write (else Ctrl-C stops at
     # once, as usual). A signal is only noted; every process polls at each Newton residual
-    # and event round, together: the step in progress is abandoned, the last committed
+    # and event round, together: the current step is abandoned, the last committed
     # one restored and written (a signal during the start acts at the first poll).
     writes = checkpoints is not None and checkpoints.folder is not None
     with StopRequest(spec.comm) if writes else contextlib.nullcontext() as stop:

@@ -3,7 +3,7 @@
 Shared by the runs that write checkpoints (:mod:`h3d_fenicsx.fem.triaxial`,
 :mod:`h3d_fenicsx.fem.biaxial`): a signal asks the run to stop (:class:`StopRequest`);
 every process acts on it at its next poll, inside a Newton solve or an event round
-(the step in progress is abandoned and the last committed one restored), or after the
+(the current step is abandoned and the last committed one restored), or after the
 step, the checkpoint or the final output being written; the run writes a checkpoint of
 the last committed step and raises :class:`RunInterrupted`.
 """
@@ -45,7 +45,7 @@ class StopRequest:
     in lock-step (each residual evaluation of a Newton solve, each event round, see
     :meth:`h3d_fenicsx.fem.solver.LoadStepper.set_poll`), combines the notes of all
     processes (one ``allreduce``) and raises :class:`~h3d_fenicsx.stepping.StopNow` on
-    every process if any was signalled: the step in progress is abandoned, the last
+    every process if any was signalled: the current step is abandoned, the last
     committed one restored, and the run writes its checkpoint.
 
     What reaches the ranks (Open MPI 5/6, PRRTE): SIGUSR1 (and SIGUSR2) to ``mpirun``

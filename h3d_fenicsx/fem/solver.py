@@ -612,6 +612,6 @@ class LoadStepper(StepController):
     def set_poll(self, poll: Callable[[], None] | None) -> None:
         """Poll for a stop at every event round and every residual evaluation: ``poll``
         raises :class:`~h3d_fenicsx.stepping.StopNow` (on every process at once), the
-        step in progress is abandoned and the last committed one restored."""
+        current step is abandoned and the last committed one restored."""
         self.poll = poll
         self.problem.solver.poll = poll

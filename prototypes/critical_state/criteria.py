@@ -1,4 +1,4 @@
-"""Issue 11 criteria at the material point for the renewal mechanisms of ``kernel_cs``.
+"""The criteria at the material point for the renewal mechanisms of ``kernel_cs``.
 
 For each mechanism (name, two parameters) and the law's other parameters:
 

@@ -1,4 +1,4 @@
-"""Prototype material point of the 3D-H law with *renewal* of meso-structures (issue 11).
+"""Prototype material point of the 3D-H law with *renewal* of meso-structures.
 
 One material point, loading axisymmetric about x1 (``axisym:NxM+sym`` sets of the
 package), normal projection (H3D-NOTES §4). The hexagon update is the package's
