@@ -19,6 +19,7 @@ state.
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import math
 import time
@@ -63,6 +64,15 @@ def reason_name(reason: int, kind=PETSc.SNES.ConvergedReason) -> str:
         if not name.startswith("_") and getattr(kind, name) == reason:
             return name
     return str(reason)
+
+
+def _forget_unread_options(names: Sequence[str]) -> None:
+    """Remove the options of ``names`` that nothing has read (at exit, before PETSc's
+    finalisation lists them as possible spelling mistakes)."""
+    opts = PETSc.Options()
+    for name in names:
+        if not opts.used(name):
+            opts.delValue(name)
 
 
 @dataclasses.dataclass
@@ -182,6 +192,12 @@ class StepSolver:
             extra = {("redundant_" + k if k.startswith("mat_mumps_") else k): v
                      for k, v in extra.items()}
         options.update(extra)
+        if self.redundant:
+            # The inner solver reads its options only when it is first set up; a solver
+            # that never solves (a state already in equilibrium) would leave them unread,
+            # and PETSc would warn about them at exit.
+            atexit.register(_forget_unread_options,
+                            [prefix + k for k in options if k.startswith("redundant_")])
         self.problem = NonlinearProblem(
             f_form, du, bcs=list(bcs), J=j_form, petsc_options_prefix=prefix, petsc_options=options
         )
