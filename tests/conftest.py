@@ -122,7 +122,9 @@ _SKIPPED: list[tuple[str, str]] = []
 
 
 def pytest_runtest_logreport(report):
-    if report.skipped:
+    # An expected failure (xfail, strict in this suite) is reported as skipped: it is a
+    # failure that is known and checked, not a test left out.
+    if report.skipped and not hasattr(report, "wasxfail"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         _SKIPPED.append((report.nodeid, reason.removeprefix("Skipped: ")))
 
