@@ -70,6 +70,36 @@ def assert_triaxial_histories_agree(par, ser, p0):
                                    err_msg=key)
 
 
+def read_history(folder: Path) -> list[dict]:
+    """The rows of ``folder/history.csv`` as written (strings)."""
+    import csv
+
+    with (folder / "history.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def assert_same_history(reference: Path, run: Path) -> None:
+    """Two runs' ``history.csv`` equal in every column but ``wall_s``, as written (bit for
+    bit), with more than five rows."""
+    ra, rb = read_history(reference), read_history(run)
+    assert len(ra) == len(rb) > 5, (len(ra), len(rb))
+    for i, (x, y) in enumerate(zip(ra, rb, strict=True)):
+        diff = {k: (x[k], y[k]) for k in x if k != "wall_s" and x[k] != y[k]}
+        assert not diff, (i, diff)
+
+
+def edit_checkpoint_meta(comm, folder: Path, **changes) -> None:
+    """Change entries of a checkpoint's ``checkpoint.json`` (rank 0; all ranks wait)."""
+    import json
+
+    if comm.rank == 0:
+        path = folder / "checkpoint.json"
+        data = json.loads(path.read_text())
+        data.update(changes)
+        path.write_text(json.dumps(data))
+    comm.barrier()
+
+
 def run_demo(output, *args, ranks=None, timeout=300):
     """Run ``demos/triaxial.py`` in a subprocess (under ``mpirun -n ranks`` if given)."""
     command = [sys.executable, str(REPO / "demos" / "triaxial.py"), "--output", str(output), *args]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import require
+from conftest import edit_checkpoint_meta, require
 
 dolfinx = require("dolfinx")
 require("adios4dolfinx")
@@ -98,15 +98,6 @@ def _checkpointed_run(comm, mesh, out, preload, **kw):
     return out / "checkpoint"
 
 
-def _edit_meta(comm, folder: Path, **changes) -> None:
-    if comm.rank == 0:
-        path = folder / "checkpoint.json"
-        data = json.loads(path.read_text())
-        data.update(changes)
-        path.write_text(json.dumps(data))
-    comm.barrier()
-
-
 @pytest.mark.parametrize("change, message", [
     (dict(n_ranks=7), "n ranks"),
     (dict(state_layout="h3d-v0"), "state layout"),
@@ -117,7 +108,7 @@ def test_mismatched_checkpoint_is_refused(comm, small_mesh, shared_tmp, preload,
                                           message):
     out = shared_tmp / "run"
     folder = _checkpointed_run(comm, small_mesh, out, preload)
-    _edit_meta(comm, folder, **change)
+    edit_checkpoint_meta(comm, folder, **change)
     with pytest.raises(ckpt.CheckpointError, match=message):
         run_triaxial(comm, _settings(small_mesh, out), H3DMaterial(_params()), restart=out)
 

@@ -2,7 +2,6 @@
 written, ``--restart``, refused checkpoints. Subprocesses, so serial only (they start
 ``mpirun`` themselves where they need ranks)."""
 
-import csv
 import os
 import signal
 import subprocess
@@ -10,7 +9,7 @@ import sys
 import time
 
 import pytest
-from conftest import REPO, require
+from conftest import REPO, assert_same_history, read_history, require
 
 require("dolfinx")
 require("adios4dolfinx")
@@ -35,19 +34,6 @@ def _run(out, *extra, ranks=None, env=None, timeout=300):
                           timeout=timeout, env={**os.environ, **(env or {})})
 
 
-def _history(path):
-    with (path / "history.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
-def _same_history(a, b):
-    ra, rb = _history(a), _history(b)
-    assert len(ra) == len(rb) > 5, (len(ra), len(rb))
-    for i, (x, y) in enumerate(zip(ra, rb, strict=True)):
-        diff = {k: (x[k], y[k]) for k in x if k != "wall_s" and x[k] != y[k]}
-        assert not diff, (i, diff)
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The uninterrupted run, serial and on 2 ranks."""
@@ -67,7 +53,7 @@ def test_sigterm_stops_at_a_committed_step_and_the_restart_continues_exactly(ref
                             text=True)
     deadline = time.time() + 240
     while time.time() < deadline:  # wait for a few committed steps
-        if (tmp_path / "history.csv").is_file() and len(_history(tmp_path)) >= 4:
+        if (tmp_path / "history.csv").is_file() and len(read_history(tmp_path)) >= 4:
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
@@ -75,12 +61,12 @@ def test_sigterm_stops_at_a_committed_step_and_the_restart_continues_exactly(ref
     assert proc.returncode == 3, out + err
     assert "on SIGTERM" in out and "continue with:" in out and "--restart" in out
     assert "Traceback" not in out + err
-    rows = len(_history(tmp_path))
-    assert 4 <= rows < len(_history(reference[1]))
+    rows = len(read_history(tmp_path))
+    assert 4 <= rows < len(read_history(reference[1]))
     r = _run(tmp_path, "--restart", str(tmp_path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert f"continuing from the checkpoint of step {rows - 1}" in r.stdout
-    _same_history(reference[1], tmp_path)
+    assert_same_history(reference[1], tmp_path)
 
 
 @pytest.mark.slow
@@ -90,7 +76,7 @@ def test_sigusr1_to_mpirun_stops_both_ranks_and_the_restart_continues_exactly(re
                             stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 240
     while time.time() < deadline:
-        if (tmp_path / "history.csv").is_file() and len(_history(tmp_path)) >= 4:
+        if (tmp_path / "history.csv").is_file() and len(read_history(tmp_path)) >= 4:
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGUSR1)  # mpirun forwards it to the ranks
@@ -98,7 +84,7 @@ def test_sigusr1_to_mpirun_stops_both_ranks_and_the_restart_continues_exactly(re
     assert proc.returncode != 0 and "on SIGUSR1" in out, out + err
     r = _run(tmp_path, "--restart", str(tmp_path), ranks=2)
     assert r.returncode == 0, r.stdout + r.stderr
-    _same_history(reference[2], tmp_path)
+    assert_same_history(reference[2], tmp_path)
 
 
 @pytest.mark.slow
@@ -107,7 +93,7 @@ def test_test_hook_on_two_ranks(reference, tmp_path):
     assert r.returncode != 0 and "stopped after step 5" in r.stdout, r.stdout + r.stderr
     r = _run(tmp_path, "--restart", str(tmp_path), ranks=2)
     assert r.returncode == 0, r.stdout + r.stderr
-    _same_history(reference[2], tmp_path)
+    assert_same_history(reference[2], tmp_path)
     # A checkpoint of 2 ranks is refused by 1 rank, naming the difference.
     r = _run(tmp_path, "--restart", str(tmp_path))
     assert r.returncode == 2 and "n ranks: 2 in the checkpoint, 1 in this run" in r.stdout
@@ -130,7 +116,7 @@ def test_sigkill_while_writing_leaves_the_previous_checkpoint(reference, tmp_pat
     r = _run(tmp_path, "--restart", str(tmp_path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "continuing from the checkpoint of step 3" in r.stdout
-    _same_history(reference[1], tmp_path)
+    assert_same_history(reference[1], tmp_path)
 
 
 @pytest.mark.parametrize("extra, message", [

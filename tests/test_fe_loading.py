@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO, require
+from conftest import REPO, edit_checkpoint_meta, require
 
 dolfinx = require("dolfinx")
 require("adios4dolfinx")
@@ -142,17 +142,6 @@ def test_interrupted_and_continued_footing_equals_the_uninterrupted_one(comm, sh
         np.testing.assert_array_equal(model.operator.state0, full_model.operator.state0)
 
 
-def _edit_meta(comm, folder, **changes):
-    import json
-
-    if comm.rank == 0:
-        path = folder / "checkpoint.json"
-        data = json.loads(path.read_text())
-        data.update(changes)
-        path.write_text(json.dumps(data))
-    comm.barrier()
-
-
 def test_a_checkpoint_of_another_run_is_refused(comm, shared_tmp, iso_state):
     out = shared_tmp / "run"
     with pytest.raises(RunInterrupted):
@@ -187,10 +176,10 @@ def test_a_checkpoint_of_another_run_is_refused(comm, shared_tmp, iso_state):
 
         shutil.copytree(out, copy)
     comm.barrier()
-    _edit_meta(comm, copy / "checkpoint", n_ranks=7)
+    edit_checkpoint_meta(comm, copy / "checkpoint", n_ranks=7)
     with pytest.raises(ckpt.CheckpointError, match="n ranks: 7 in the checkpoint"):
         _run(comm, _settings(100.0), None, restart=copy)
-    _edit_meta(comm, copy / "checkpoint", n_ranks=comm.size, partition="0" * 64)
+    edit_checkpoint_meta(comm, copy / "checkpoint", n_ranks=comm.size, partition="0" * 64)
     with pytest.raises(ckpt.CheckpointError, match="another partition"):
         _run(comm, _settings(100.0), None, restart=copy)
     # a larger final settlement is a continuation, not another run

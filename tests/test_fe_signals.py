@@ -15,7 +15,6 @@ the test hook's marker inside a checkpoint write, the last step's line); the see
 and the moment are printed. Subprocesses, so serial only.
 """
 
-import csv
 import os
 import random
 import re
@@ -28,7 +27,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, require
+from conftest import REPO, assert_same_history, read_history, require
 
 require("dolfinx")
 require("adios4dolfinx")
@@ -51,19 +50,6 @@ def _command(out, *extra, ranks=1):
     cmd = [sys.executable, str(REPO / "demos" / "triaxial.py"), *ARGS, "--output", str(out),
            *extra]
     return ["mpirun", "-n", str(ranks), *cmd] if ranks > 1 else cmd
-
-
-def _history(path: Path) -> list[dict]:
-    with (path / "history.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
-def _assert_same_history(reference: Path, run: Path) -> None:
-    ra, rb = _history(reference), _history(run)
-    assert len(ra) == len(rb) > 5, (len(ra), len(rb))
-    for i, (x, y) in enumerate(zip(ra, rb, strict=True)):
-        diff = {k: (x[k], y[k]) for k in x if k != "wall_s" and x[k] != y[k]}
-        assert not diff, (i, diff)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +93,7 @@ def _trigger(moment: str, n_steps: int, step_s: float, rng: random.Random):
 
 def _interrupt(tmp_path, ranks, target, sig, moment, reference, rng):
     """Start the demo, send ``sig`` to ``target`` at ``moment``; ``(exit status, output)``."""
-    rows = _history(reference)
+    rows = read_history(reference)
     n_steps = len(rows) - 1
     step_s = (float(rows[-1]["wall_s"]) - float(rows[1]["wall_s"])) / (n_steps - 1)
     pattern, delay = _trigger(moment, n_steps, step_s, rng)
@@ -194,11 +180,11 @@ def test_a_signal_at_a_random_moment_then_continue_equals_the_uninterrupted_run(
         assert stopped and "Traceback" not in output, output
         step = int(stopped.group(1))
         # the checkpoint is that of the last committed step, which history.csv ends with
-        assert int(_history(tmp_path)[-1]["step"]) == step
+        assert int(read_history(tmp_path)[-1]["step"]) == step
         print(re.search(r"^interrupted: .*$", output, re.M).group(0))
     out = _continue(tmp_path, ranks, output)
     assert "continuing from the checkpoint of step" in out, out
-    _assert_same_history(reference[ranks], tmp_path)
+    assert_same_history(reference[ranks], tmp_path)
 
 
 def test_stop_request_poll_raises_on_every_rank_only_when_signalled():
