@@ -28,6 +28,9 @@ import math
 import numpy as np
 
 from h3d_fenicsx.law import kernel as _k
+from h3d_fenicsx.law import kernel_lanes as _lanes
+from h3d_fenicsx.law import layout as _lay
+from h3d_fenicsx.law import renewal_kernel as _renewal
 from h3d_fenicsx.law.material import Material, check_update_arrays
 from h3d_fenicsx.law.orientations import OrientationSet, axisymmetric_projection, orientation_set
 from h3d_fenicsx.law.parameters import E0_MAX, E0_MIN, H3DParameters, e0_to_alpha0, meso_volume
@@ -100,12 +103,14 @@ class H3DMaterial(Material):
         #: Renewal: per-point weights and the strain of the last renewal are
         #: kept after the meso-structures (``wofs`` their offset; 0 = the set's weights).
         self.renews = params.renewal == "turnover"
-        self._wofs = _k.NX + _k.NF * k if self.renews else 0
-        self.state_size = _k.NX + _k.NF * k + ((k + _k.N_REF) if self.renews else 0)
-        self.state_layout = _k.STATE_LAYOUT + (
-            f"; renewal block: weights (K), strain at the last renewal ({_k.N_REF})"
+        self._wofs = _lay.weights_offset(k) if self.renews else 0
+        self.state_size = _lay.state_size(k, self.renews)
+        self.state_layout = _lay.STATE_LAYOUT + (
+            f"; renewal block: weights (K), strain at the last renewal ({_lay.N_REF})"
             if self.renews else "")
         self._rot = oset.mandel_rotations()
+        #: Rows n n, t t, w w of each rotation, ``[K, 18]`` (the vectorised kernel's).
+        self._rot3 = np.ascontiguousarray(self._rot[:, :3, :].reshape(k, 18))
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))
         self._two_r = 2.0 * params.r_g
@@ -145,32 +150,29 @@ class H3DMaterial(Material):
 
     def _initial_states(self, n, e0s, alphas, index) -> np.ndarray:
         tr = self._two_r
-        state = np.empty((n, self.state_size))
-        state[:, : _k.NX] = 0.0
+        k = self.orientations.size
+        state = np.zeros((n, self.state_size))
         for j, (e0, alpha0) in enumerate(zip(e0s, alphas, strict=True)):
             a0 = math.radians(alpha0)
-            s, c = math.sin(a0), math.cos(a0)
-            meso = np.zeros(_k.NF)
-            meso[[_k.L1, _k.L2, _k.L3]] = tr * (1.0 + 2.0 * c), 2.0 * tr * s, 2.0 * tr * s
-            meso[[_k.D1, _k.SA, _k.CA]] = tr, s, c
-            meso[[_k.D3, _k.SB, _k.CB]] = tr, s, c
+            # the kernel derives the angle from the branch and the distance (eq. 8):
+            # s = l2 / (2 d1), c = sqrt(1 - s^2); l1 is built from that same c, so that
+            # d2 = l1 - 2 d1 c is 2 r_g to round-off and the state is stress-free
+            l2 = 2.0 * tr * math.sin(a0)
+            s = 0.5 * l2 / tr
+            c = math.sqrt(1.0 - s * s)
             rows = index == j
-            state[rows, _k.E0] = e0
-            state[rows, _k.V0] = meso_volume(self.params.r_g, alpha0)
-            state[rows, _k.NX:_k.NX + _k.NF * self.orientations.size] = np.tile(
-                meso, self.orientations.size)
+            state[rows, _lay.E0] = e0
+            state[rows, _lay.V0] = meso_volume(self.params.r_g, alpha0)
+            for f, value in ((_lay.L1, tr + 2.0 * tr * c), (_lay.L2, l2), (_lay.L3, l2),
+                             (_lay.D1, tr), (_lay.D3, tr)):
+                _lay.field(state, k, f)[rows] = value
         if self.renews:
-            state[:, self._wofs:self._wofs + self.orientations.size] = self._w
-            state[:, self._wofs + self.orientations.size:] = 0.0
+            state[:, self._wofs:self._wofs + k] = self._w
         return state
 
     def initial_void_ratio(self, state: np.ndarray) -> np.ndarray:
         """The initial void ratio of each point of ``state`` (``[n]``)."""
-        return np.array(state[:, _k.E0])
-
-    def _meso(self, state: np.ndarray) -> np.ndarray:
-        k = self.orientations.size
-        return state[:, _k.NX:_k.NX + _k.NF * k].reshape(state.shape[0], k, _k.NF)
+        return np.array(state[:, _lay.E0])
 
     # -- interface ------------------------------------------------------------------------
     def update(self, deps, state0, stress, tangent, state1) -> None:
@@ -187,10 +189,12 @@ class H3DMaterial(Material):
         t = tangent if with_tangent else self._dummy_tangent
         common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, int(nsub),
                   with_tangent, self.event_mode)
-        if p.localisation == "normal" and not self._general_kernel:
-            kernel = _k.update_kernel_normal_threads if self.threads else _k.update_kernel_normal
-            kernel(deps, state0, stress, t, state1, *common, p.buckling == "hexagon",
-                   self.event_tol, self._wofs)
+        if p.localisation == "normal" and nsub == 1 and not self._general_kernel:
+            kernel = (_lanes.update_kernel_lanes_threads if self.threads
+                      else _lanes.update_kernel_lanes)
+            kernel(deps, state0, stress, t, state1, self._rot3, self._w, p.kn, p.kt,
+                   p.tan_phi_g, self._two_r, with_tangent, self.event_mode,
+                   p.buckling == "hexagon", self.event_tol, self._wofs)
         else:
             kernel = _k.update_kernel_threads if self.threads else _k.update_kernel
             kernel(deps, state0, stress, t, state1, *common, p.localisation == "literal",
@@ -227,31 +231,31 @@ class H3DMaterial(Material):
         Keys: l1, l2, l3, d1..d4, alpha_a, alpha_b (deg), n1..n4, t1, t3 (N, compression
         positive), buckled_a/b, flagged_a/b, sliding_a/b (bool).
         """
-        m = self._meso(state)
-        st = m[..., _k.ST].astype(np.int64)
+        k = self.orientations.size
+        st = _lay.status(np.ascontiguousarray(state, dtype=np.float64), k).astype(np.int64)
         kn, tr = self.params.kn, self._two_r
-        out = {name: m[..., i].copy() for name, i in (("l1", _k.L1), ("l2", _k.L2), ("l3", _k.L3),
-                                                       ("d1", _k.D1), ("d3", _k.D3))}
-        out["d2"] = m[..., _k.L1] - 2.0 * m[..., _k.D1] * m[..., _k.CA]
-        out["d4"] = m[..., _k.L1] - 2.0 * m[..., _k.D3] * m[..., _k.CB]
-        out["alpha_a"] = np.degrees(np.arctan2(m[..., _k.SA], m[..., _k.CA]))
-        out["alpha_b"] = np.degrees(np.arctan2(m[..., _k.SB], m[..., _k.CB]))
-        for bit, h in ((_k.BUCKLED_A, "a"), (_k.BUCKLED_B, "b")):
+        out = {name: _lay.field(state, k, f).copy() for name, f in (
+            ("l1", _lay.L1), ("l2", _lay.L2), ("l3", _lay.L3), ("d1", _lay.D1), ("d3", _lay.D3))}
+        for h, lb, d, dn in (("a", "l2", "d1", "d2"), ("b", "l3", "d3", "d4")):
+            s = np.clip(0.5 * out[lb] / out[d], -1.0, 1.0)  # eq. (8) across n
+            c = np.sqrt(1.0 - s * s)
+            out[f"alpha_{h}"] = np.degrees(np.arctan2(s, c))
+            out[dn] = out["l1"] - 2.0 * out[d] * c  # eq. (8) along n
+        for bit, h in ((_lay.BUCKLED_A, "a"), (_lay.BUCKLED_B, "b")):
             out[f"buckled_{h}"] = (st & bit) != 0
-        out["flagged_a"] = (st & _k.FLAG_A) != 0
-        out["flagged_b"] = (st & _k.FLAG_B) != 0
+        out["flagged_a"] = (st & _lay.FLAG_A) != 0
+        out["flagged_b"] = (st & _lay.FLAG_B) != 0
         alive_a, alive_b = ~out["buckled_a"], ~out["buckled_b"]
         # sliding bits describe the last sub-step of alive hexagons only
-        out["sliding_a"] = ((st & _k.SLIDE_A) != 0) & alive_a
-        out["sliding_b"] = ((st & _k.SLIDE_B) != 0) & alive_b
+        out["sliding_a"] = ((st & _lay.SLIDE_A) != 0) & alive_a
+        out["sliding_b"] = ((st & _lay.SLIDE_B) != 0) & alive_b
         if self.renews:
-            k = self.orientations.size
             out["weight"] = np.where(alive_a, state[:, self._wofs:self._wofs + k], 0.0)
         for name, d, alive in (("n1", "d1", alive_a), ("n2", "d2", alive_a), ("n3", "d3", alive_b),
                                ("n4", "d4", alive_b)):
             out[name] = np.where(alive, kn * (tr - out[d]), 0.0)
-        out["t1"] = np.where(alive_a, m[..., _k.T1], 0.0)
-        out["t3"] = np.where(alive_b, m[..., _k.T3], 0.0)
+        out["t1"] = np.where(alive_a, _lay.field(state, k, _lay.T1), 0.0)
+        out["t3"] = np.where(alive_b, _lay.field(state, k, _lay.T3), 0.0)
         return out
 
     def quantities(self, state: np.ndarray) -> dict[str, np.ndarray]:
@@ -278,7 +282,7 @@ class H3DMaterial(Material):
         stats = np.empty((state.shape[0], 5))
         _k.fractions_kernel(state, self._w, self.orientations.swaps_ab, stats, self._wofs)
         return {
-            "void_ratio": (1.0 + state[:, _k.E0]) * np.exp(-eps_v) - 1.0,
+            "void_ratio": (1.0 + state[:, _lay.E0]) * np.exp(-eps_v) - 1.0,
             "volumetric_strain": -eps_v,
             "deviatoric_strain": _deviatoric(state[:, 1:7]),
             "buckled_fraction": stats[:, 0],
@@ -318,7 +322,7 @@ class H3DMaterial(Material):
             return 0
         _check_in_place(state, "renewed")
         p = self.params
-        return int(_k.renewal_kernel(state, self._rot, self._w, self.orientations.size,
+        return int(_renewal.renewal_kernel(state, self._rot, self._w, self.orientations.size,
                                      p.renewal_strain, p.renewal_load, self._two_r))
 
     def describe(self) -> dict:

@@ -1,0 +1,488 @@
+"""The update of the normal projection with one sub-step, vectorised over meso-structures.
+
+The FE's case (``localisation = "normal"``, one kernel sub-step per load step) with the
+equations of :mod:`h3d_fenicsx.law.hexagon` evaluated as passes over *lanes*: the living
+meso-structures of a point are taken in chunks of ``CHUNK``, their fields gathered into a
+flat scratch whose rows sit at compile-time offsets (so that LLVM emits packed vector
+instructions with no run-time alias checks), and every hexagon of the chunk goes through
+the same fixed sequence (start, predictor, two Newton evaluations of (9c), Coulomb
+check). A hexagon whose Newton has not converged after the two evaluations, or that
+reaches the geometric limit, is redone by the scalar :func:`hexagon.hex_step` (the same
+expressions). The sliding hexagons are packed into a second scratch and solved on the
+cone (eq. A4 with C_1) the same way.
+
+Only the living meso-structures are read and written: a buckled one costs its status
+byte (:mod:`h3d_fenicsx.law.layout`). The sums (16) and the tangent's sums run over the
+lanes with reassociation allowed (vector partial sums): the result differs from a
+sequential sum at round-off level, and depends only on the point's own state, never
+on the partition or on the threads.
+
+Tangent. With one sub-step the start state does not depend on the increment, so the
+forward derivatives of :func:`hexagon.hex_dir` start from zero: hexagon A depends on
+the local normal strains (E_n, E_t) only (B on (E_n, E_w)), two directions per
+hexagon, chained to the six Mandel components at the end, d sigma / d ec = R^T G R with
+G[i, m] = d sigma_loc_i / d E_m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from h3d_fenicsx.law.hexagon import BALANCE_TOL, hex_step, predictor
+from h3d_fenicsx.law.kernel import (
+    _JIT,
+    _JIT_INLINE,
+    _named,
+    _sofs,
+    copy_frame,
+    finish_point,
+    to_meso_sign,
+)
+from h3d_fenicsx.law.layout import (
+    BUCKLED,
+    BUCKLED_A,
+    BUCKLED_B,
+    D1,
+    D3,
+    FLAG_A,
+    FLAG_B,
+    L1,
+    L2,
+    L3,
+    NFIELDS,
+    NX,
+    SLIDE_A,
+    SLIDE_B,
+    T1,
+    T3,
+)
+
+#: Meso-structures per chunk (lanes). The scratch of a chunk (about 100 KiB) stays in L2.
+CHUNK = 64
+_CH = 2 * CHUNK  # hexagon lanes per chunk
+
+# Rows of the hexagon scratch (each _CH wide): inputs, then the solve, then the outputs.
+(H_L1, H_L2, H_D1, H_T1, H_EN, H_EV, H_S, H_C, H_DL1, H_DL2, H_X, H_DX, H_SN, H_CN, H_TN,
+ H_TXC, H_RXC, H_SLIDE, H_XI, H_BAD, H_OPEN, H_SNN, H_STT, H_GNU, H_GNV, H_GTU, H_GTV,
+ H_LANE) = range(28)
+_NH = 28
+# Rows of the meso scratch (each CHUNK wide).
+M_WA, M_WB, M_S1, M_S2, M_S3 = range(5)  # weights of the living hexagons, local stress
+M_G = 5     # 7 rows: g00 g01 g02 g10 g11 g20 g22 (weighted)
+M_R = 12    # 18 rows: the rotation rows R[a, j], a = 0..2 (n n, t t, w w), j = 0..5
+M_H = 30    # 18 rows: H[a, q] = (G R)[a, q]
+_NM = 48
+
+_FAST_SUMS = dict(_JIT, fastmath={"reassoc", "nsz", "contract"})
+#: The update itself: fused multiply-adds allowed (round-off changes only).
+_LANES_JIT = dict(_JIT, fastmath={"contract"})
+
+
+@numba.njit(**_JIT_INLINE)
+def _start_pass(hb, nh, kn, kt, mu, two_r):
+    """Start angles (eq. 8), normal-projection increments and the elastic predictor."""
+    for h in range(nh):
+        l1 = hb[H_L1 * _CH + h]
+        l2 = hb[H_L2 * _CH + h]
+        d1 = hb[H_D1 * _CH + h]
+        t1 = hb[H_T1 * _CH + h]
+        s = 0.5 * l2 / d1
+        c = math.sqrt(max(1.0 - s * s, 0.0))
+        dl1 = -hb[H_EN * _CH + h] * l1  # dl_i = -E_i l_i (contraction shortens)
+        dl2 = -hb[H_EV * _CH + h] * l2
+        hb[H_S * _CH + h] = s
+        hb[H_C * _CH + h] = c
+        hb[H_DL1 * _CH + h] = dl1
+        hb[H_DL2 * _CH + h] = dl2
+        hb[H_X * _CH + h] = predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
+        hb[H_BAD * _CH + h] = 0.0
+
+
+@numba.njit(**_JIT_INLINE)
+def _slide_predictor_pass(hb, nh, kn, kt, mu, two_r):
+    """The predictor on the cone (eq. A4 with C_1) for packed sliding hexagons."""
+    for h in range(nh):
+        d1 = hb[H_D1 * _CH + h]
+        hb[H_X * _CH + h] = predictor(hb[H_DL1 * _CH + h], hb[H_DL2 * _CH + h], d1,
+                                      hb[H_S * _CH + h], hb[H_C * _CH + h], hb[H_T1 * _CH + h],
+                                      kn, kt, mu, two_r, True, hb[H_XI * _CH + h])
+        hb[H_BAD * _CH + h] = 0.0
+
+
+@numba.njit(**_JIT_INLINE)
+def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
+    """One Newton evaluation of the balance row (9c) on every lane (hexagon.balance,
+    branch-free: the geometric limit s' >= 1 only sets H_BAD). With ``correct`` the
+    step is applied to H_X; otherwise the end values at H_X are kept with the step."""
+    for h in range(nh):
+        x = hb[H_X * _CH + h]
+        d1 = hb[H_D1 * _CH + h]
+        s = hb[H_S * _CH + h]
+        c = hb[H_C * _CH + h]
+        l1n = hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]
+        l2n = hb[H_L2 * _CH + h] + hb[H_DL2 * _CH + h]
+        ix = 1.0 / x
+        sn = 0.5 * l2n * ix
+        q = 1.0 - sn * sn
+        bad = q <= 0.0
+        q = max(q, 1e-300)
+        cn = math.sqrt(q)
+        if slide:
+            xi = hb[H_XI * _CH + h]
+            tn = xi * mu * kn * (two_r - x)
+            txc = -xi * mu * kn * cn
+        else:
+            ktd = kt * d1
+            tn = hb[H_T1 * _CH + h] + ktd * (sn * c - cn * s)
+            txc = -ktd * sn * (c * cn + s * sn) * ix
+        r = kn * (two_r - l1n) + kn * cn * (3.0 * x - two_r) - tn * (1.0 + sn)
+        rxc = (kn * (3.0 * q + (3.0 * x - two_r) * sn * sn * ix) - txc * (1.0 + sn)
+               + tn * sn * cn * ix)
+        dx = -r * cn / rxc
+        if bad:
+            hb[H_BAD * _CH + h] = 1.0
+        if correct:
+            hb[H_X * _CH + h] = x + dx
+        else:
+            hb[H_DX * _CH + h] = dx
+            hb[H_SN * _CH + h] = sn
+            hb[H_CN * _CH + h] = cn
+            hb[H_TN * _CH + h] = tn
+            hb[H_TXC * _CH + h] = txc
+            hb[H_RXC * _CH + h] = rxc
+
+
+@numba.njit(**_JIT_INLINE)
+def _scalar_redo(hb, h, kn, kt, mu, two_r):
+    """The scalar sub-step for one lane (Newton not converged, or the geometric limit)."""
+    l1 = hb[H_L1 * _CH + h]
+    l2 = hb[H_L2 * _CH + h]
+    x, sn, cn, tn, slide, bad, rxc, txc = hex_step(
+        l1, l2, hb[H_DL1 * _CH + h], hb[H_DL2 * _CH + h], hb[H_D1 * _CH + h],
+        hb[H_S * _CH + h], hb[H_C * _CH + h], hb[H_T1 * _CH + h], kn, kt, mu, two_r)
+    hb[H_X * _CH + h] = x
+    hb[H_SN * _CH + h] = sn
+    hb[H_CN * _CH + h] = cn
+    hb[H_TN * _CH + h] = tn
+    hb[H_TXC * _CH + h] = txc
+    hb[H_RXC * _CH + h] = rxc
+    hb[H_SLIDE * _CH + h] = 1.0 if slide else 0.0
+    hb[H_BAD * _CH + h] = 1.0 if bad else 0.0
+
+
+#: Rows a packed sliding hexagon carries to the second scratch and back.
+_SLIDE_IN = (H_L1, H_L2, H_D1, H_T1, H_S, H_C, H_DL1, H_DL2, H_XI)
+_SLIDE_OUT = (H_X, H_SN, H_CN, H_TN, H_TXC, H_RXC, H_BAD)
+
+
+@numba.njit(**_JIT_INLINE)
+def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
+    """Every hexagon lane through hexagon.hex_step: elastic trial, Coulomb check, cone."""
+    tol = BALANCE_TOL * two_r
+    _start_pass(hb, nh, kn, kt, mu, two_r)
+    _eval_pass(hb, nh, kn, kt, mu, two_r, False, True)
+    _eval_pass(hb, nh, kn, kt, mu, two_r, False, False)
+    ns = 0
+    for h in range(nh):
+        hb[H_SLIDE * _CH + h] = 0.0
+        if not alive[h]:
+            continue
+        if hb[H_BAD * _CH + h] != 0.0 or not abs(hb[H_DX * _CH + h]) <= tol:
+            _scalar_redo(hb, h, kn, kt, mu, two_r)
+            continue
+        tn = hb[H_TN * _CH + h]
+        if abs(tn) > mu * kn * (two_r - hb[H_X * _CH + h]):  # Coulomb check on the trial
+            hb[H_XI * _CH + h] = 1.0 if tn >= 0.0 else -1.0
+            for r in _SLIDE_IN:
+                zb[r * _CH + ns] = hb[r * _CH + h]
+            zb[H_LANE * _CH + ns] = h
+            ns += 1
+    if ns == 0:
+        return
+    _slide_predictor_pass(zb, ns, kn, kt, mu, two_r)
+    _eval_pass(zb, ns, kn, kt, mu, two_r, True, True)
+    _eval_pass(zb, ns, kn, kt, mu, two_r, True, False)
+    for z in range(ns):
+        h = int(zb[H_LANE * _CH + z])
+        hb[H_SLIDE * _CH + h] = 1.0
+        if zb[H_BAD * _CH + z] != 0.0 or not abs(zb[H_DX * _CH + z]) <= tol:
+            _scalar_redo(hb, h, kn, kt, mu, two_r)
+            continue
+        for r in _SLIDE_OUT:
+            hb[r * _CH + h] = zb[r * _CH + z]
+
+
+@numba.njit(**_JIT_INLINE)
+def _outputs_pass(hb, nh, kn, kt, two_r, open_tol, with_tangent):
+    """Opening check, meso-stress (17) and, with the tangent, its two derivatives."""
+    for h in range(nh):
+        l1 = hb[H_L1 * _CH + h]
+        l2 = hb[H_L2 * _CH + h]
+        l1n = l1 + hb[H_DL1 * _CH + h]
+        x = hb[H_X * _CH + h]
+        sn = hb[H_SN * _CH + h]
+        cn = hb[H_CN * _CH + h]
+        tn = hb[H_TN * _CH + h]
+        d2 = l1n - 2.0 * x * cn
+        n1 = kn * (two_r - x)
+        n2 = kn * (two_r - d2)
+        opened = (hb[H_BAD * _CH + h] != 0.0) | (two_r - x < open_tol) | (two_r - d2 < open_tol)
+        hb[H_OPEN * _CH + h] = 1.0 if opened else 0.0
+        a = 4.0 * x * (n1 * cn + tn * sn)  # eq. (17): 4 d1 (N1 cos + T1 sin)
+        b = 4.0 * x * (n1 * sn - tn * cn)
+        hb[H_SNN * _CH + h] = a * cn + 2.0 * n2 * d2
+        hb[H_STT * _CH + h] = b * sn
+        if with_tangent:
+            d1 = hb[H_D1 * _CH + h]
+            s = hb[H_S * _CH + h]
+            c = hb[H_C * _CH + h]
+            ix = 1.0 / x
+            icn = 1.0 / cn
+            irx = -cn / hb[H_RXC * _CH + h]  # dx = -drx / R_x
+            tx = hb[H_TXC * _CH + h] * icn
+            elastic = hb[H_SLIDE * _CH + h] == 0.0
+            # u = E_n: dl1' = -l1, l2 fixed (hexagon.hex_dir with a zero start)
+            xu = kn * l1 * irx
+            su = -sn * xu * ix
+            cu = -sn * su * icn
+            tu = tx * xu
+            # v = E_t (or E_w): dl2' = -l2
+            dsx = -0.5 * l2 * ix
+            dcx = -sn * dsx * icn
+            dtx = kt * d1 * (c * dsx - s * dcx) if elastic else 0.0
+            xv = (kn * (3.0 * x - two_r) * dcx - dtx * (1.0 + sn) - tn * dsx) * irx
+            sv = dsx - sn * xv * ix
+            cv = -sn * sv * icn
+            tv = dtx + tx * xv
+            # hexagon.stress_dir along u (dl1 = -l1) and v (dl1 = 0)
+            dd2u = -l1 - 2.0 * (xu * cn + x * cu)
+            dd2v = -2.0 * (xv * cn + x * cv)
+            n1x = n1 * x
+            f1 = kn * x - n1  # d(n1 x)/dx = -(kn x - n1)
+            ttu = (tu * x + tn * xu) * cn * sn + tn * x * (cu * sn + cn * su)
+            ttv = (tv * x + tn * xv) * cn * sn + tn * x * (cv * sn + cn * sv)
+            m2 = 2.0 * (n2 - kn * d2)
+            hb[H_GNU * _CH + h] = (4.0 * (-f1 * xu * cn * cn + 2.0 * n1x * cn * cu) + 4.0 * ttu
+                                   + m2 * dd2u)
+            hb[H_GNV * _CH + h] = (4.0 * (-f1 * xv * cn * cn + 2.0 * n1x * cn * cv) + 4.0 * ttv
+                                   + m2 * dd2v)
+            hb[H_GTU * _CH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
+            hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
+
+
+@numba.njit(**_FAST_SUMS)
+def _sums(mb, n, sig, tan, with_tangent):
+    """Add the chunk's terms of the average (16) and of its derivative to ``sig``, ``tan``
+    (vector partial sums: reassociation allowed here only)."""
+    for j in range(6):
+        acc = 0.0
+        for i in range(n):
+            acc += (mb[(M_R + j) * CHUNK + i] * mb[M_S1 * CHUNK + i]
+                    + mb[(M_R + 6 + j) * CHUNK + i] * mb[M_S2 * CHUNK + i]
+                    + mb[(M_R + 12 + j) * CHUNK + i] * mb[M_S3 * CHUNK + i])
+        sig[j] += acc
+    if not with_tangent:
+        return
+    for q in range(6):
+        for i in range(n):
+            r0 = mb[(M_R + q) * CHUNK + i]
+            r1 = mb[(M_R + 6 + q) * CHUNK + i]
+            r2 = mb[(M_R + 12 + q) * CHUNK + i]
+            mb[(M_H + q) * CHUNK + i] = (mb[M_G * CHUNK + i] * r0 + mb[(M_G + 1) * CHUNK + i] * r1
+                                         + mb[(M_G + 2) * CHUNK + i] * r2)
+            mb[(M_H + 6 + q) * CHUNK + i] = (mb[(M_G + 3) * CHUNK + i] * r0
+                                             + mb[(M_G + 4) * CHUNK + i] * r1)
+            mb[(M_H + 12 + q) * CHUNK + i] = (mb[(M_G + 5) * CHUNK + i] * r0
+                                              + mb[(M_G + 6) * CHUNK + i] * r2)
+    for j in range(6):
+        for q in range(6):
+            acc = 0.0
+            for i in range(n):
+                acc += (mb[(M_R + j) * CHUNK + i] * mb[(M_H + q) * CHUNK + i]
+                        + mb[(M_R + 6 + j) * CHUNK + i] * mb[(M_H + 6 + q) * CHUNK + i]
+                        + mb[(M_R + 12 + j) * CHUNK + i] * mb[(M_H + 12 + q) * CHUNK + i])
+            tan[j, q] += acc
+
+
+@numba.njit(**_JIT_INLINE)
+def _weighted_pass(hb, mb, m, with_tangent):
+    """The chunk's local meso-stress and its derivatives G, weighted by the weights of
+    the living hexagons (``M_WA``, ``M_WB``: 0 for a buckled one)."""
+    for i in range(m):
+        b = CHUNK + i
+        wa = mb[M_WA * CHUNK + i]
+        wb = mb[M_WB * CHUNK + i]
+        mb[M_S1 * CHUNK + i] = wa * hb[H_SNN * _CH + i] + wb * hb[H_SNN * _CH + b]
+        mb[M_S2 * CHUNK + i] = wa * hb[H_STT * _CH + i]
+        mb[M_S3 * CHUNK + i] = wb * hb[H_STT * _CH + b]
+    if with_tangent:
+        for i in range(m):
+            b = CHUNK + i
+            wa = mb[M_WA * CHUNK + i]
+            wb = mb[M_WB * CHUNK + i]
+            mb[M_G * CHUNK + i] = wa * hb[H_GNU * _CH + i] + wb * hb[H_GNU * _CH + b]
+            mb[(M_G + 1) * CHUNK + i] = wa * hb[H_GNV * _CH + i]
+            mb[(M_G + 2) * CHUNK + i] = wb * hb[H_GNV * _CH + b]
+            mb[(M_G + 3) * CHUNK + i] = wa * hb[H_GTU * _CH + i]
+            mb[(M_G + 4) * CHUNK + i] = wa * hb[H_GTV * _CH + i]
+            mb[(M_G + 5) * CHUNK + i] = wb * hb[H_GTU * _CH + b]
+            mb[(M_G + 6) * CHUNK + i] = wb * hb[H_GTV * _CH + b]
+
+
+@numba.njit(**_JIT_INLINE)
+def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
+    """Meso-structure k of point p into lane i of the chunk (hexagon B at lane CHUNK + i):
+    fields and rotation rows."""
+    b0 = NX + NFIELDS * k
+    st = sb0[p, so + k]
+    b = CHUNK + i
+    alive[i] = (st & BUCKLED_A) == 0
+    alive[b] = (st & BUCKLED_B) == 0
+    l1 = state0[p, b0 + L1]
+    hb[H_L1 * _CH + i] = l1
+    hb[H_L2 * _CH + i] = state0[p, b0 + L2]
+    hb[H_D1 * _CH + i] = state0[p, b0 + D1]
+    hb[H_T1 * _CH + i] = state0[p, b0 + T1]
+    hb[H_L1 * _CH + b] = l1
+    hb[H_L2 * _CH + b] = state0[p, b0 + L3]
+    hb[H_D1 * _CH + b] = state0[p, b0 + D3]
+    hb[H_T1 * _CH + b] = state0[p, b0 + T3]
+    for r in range(18):
+        mb[(M_R + r) * CHUNK + i] = rot3[k, r]
+
+
+@numba.njit(**_JIT_INLINE)
+def _strain_pass(hb, mb, m, ec):
+    """Local normal strains of the chunk's lanes, E_a = R[a, :] ec (compression +):
+    E_n for both hexagons, E_t for A, E_w for B."""
+    e0 = ec[0]
+    e1 = ec[1]
+    e2 = ec[2]
+    e3 = ec[3]
+    e4 = ec[4]
+    e5 = ec[5]
+    for i in range(m):
+        en = (mb[M_R * CHUNK + i] * e0 + mb[(M_R + 1) * CHUNK + i] * e1
+              + mb[(M_R + 2) * CHUNK + i] * e2 + mb[(M_R + 3) * CHUNK + i] * e3
+              + mb[(M_R + 4) * CHUNK + i] * e4 + mb[(M_R + 5) * CHUNK + i] * e5)
+        et = (mb[(M_R + 6) * CHUNK + i] * e0 + mb[(M_R + 7) * CHUNK + i] * e1
+              + mb[(M_R + 8) * CHUNK + i] * e2 + mb[(M_R + 9) * CHUNK + i] * e3
+              + mb[(M_R + 10) * CHUNK + i] * e4 + mb[(M_R + 11) * CHUNK + i] * e5)
+        ew = (mb[(M_R + 12) * CHUNK + i] * e0 + mb[(M_R + 13) * CHUNK + i] * e1
+              + mb[(M_R + 14) * CHUNK + i] * e2 + mb[(M_R + 15) * CHUNK + i] * e3
+              + mb[(M_R + 16) * CHUNK + i] * e4 + mb[(M_R + 17) * CHUNK + i] * e5)
+        hb[H_EN * _CH + i] = en
+        hb[H_EN * _CH + CHUNK + i] = en
+        hb[H_EV * _CH + i] = et
+        hb[H_EV * _CH + CHUNK + i] = ew
+
+
+@numba.njit(**_JIT_INLINE)
+def _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights, wofs,
+                  event_mode, hexagon_wise):
+    """Per meso-structure of the chunk: the opening rule, the status, the end state."""
+    for i in range(m):
+        k = idx[i]
+        b = CHUNK + i
+        st = np.int64(sb0[p, so + k]) & ~(SLIDE_A | SLIDE_B)
+        alive_a = alive[i]
+        alive_b = alive[b]
+        open_a = alive_a and hb[H_OPEN * _CH + i] != 0.0
+        open_b = alive_b and hb[H_OPEN * _CH + b] != 0.0
+        if open_a or open_b:
+            if not hexagon_wise:
+                open_a = alive_a
+                open_b = alive_b
+            if event_mode:
+                if open_a:
+                    st |= FLAG_A
+                if open_b:
+                    st |= FLAG_B
+            else:
+                if open_a:
+                    st |= BUCKLED_A
+                    alive_a = False
+                if open_b:
+                    st |= BUCKLED_B
+                    alive_b = False
+        if alive_a and hb[H_SLIDE * _CH + i] != 0.0:
+            st |= SLIDE_A
+        if alive_b and hb[H_SLIDE * _CH + b] != 0.0:
+            st |= SLIDE_B
+        sb1[p, so + k] = np.uint8(st)
+        b1 = NX + NFIELDS * k
+        state1[p, b1 + L1] = hb[H_L1 * _CH + i] + hb[H_DL1 * _CH + i]
+        state1[p, b1 + L2] = hb[H_L2 * _CH + i] + hb[H_DL2 * _CH + i]
+        state1[p, b1 + L3] = hb[H_L2 * _CH + b] + hb[H_DL2 * _CH + b]
+        # a hexagon buckled before the step keeps its contact values
+        if alive[i]:
+            state1[p, b1 + D1] = hb[H_X * _CH + i]
+            state1[p, b1 + T1] = hb[H_TN * _CH + i]
+        else:
+            state1[p, b1 + D1] = hb[H_D1 * _CH + i]
+            state1[p, b1 + T1] = hb[H_T1 * _CH + i]
+        if alive[b]:
+            state1[p, b1 + D3] = hb[H_X * _CH + b]
+            state1[p, b1 + T3] = hb[H_TN * _CH + b]
+        else:
+            state1[p, b1 + D3] = hb[H_D1 * _CH + b]
+            state1[p, b1 + T3] = hb[H_T1 * _CH + b]
+        wk = weights[k] if wofs == 0 else state0[p, wofs + k]
+        mb[M_WA * CHUNK + i] = wk if alive_a else 0.0
+        mb[M_WB * CHUNK + i] = wk if alive_b else 0.0
+
+
+def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, mu, two_r,
+                  with_tangent, event_mode, hexagon_wise, event_tol, wofs):
+    """One step of every point, normal projection, one sub-step.
+
+    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but ``rot3[K, 18]``: the
+    first three rows of each Mandel rotation (``rot3[k, 6 a + j] = R_k[a, j]``), and no
+    ``nsub``/``literal``.
+    """
+    n = deps.shape[0]
+    nk = weights.shape[0]
+    open_tol = -event_tol * two_r
+    sb0 = state0.view(np.uint8)
+    sb1 = state1.view(np.uint8)
+    so = _sofs(nk)
+    for p in numba.prange(n):
+        hb = np.zeros(_NH * _CH)
+        zb = np.zeros(_NH * _CH)
+        mb = np.zeros(_NM * CHUNK)
+        idx = np.zeros(CHUNK, dtype=np.int64)
+        alive = np.zeros(_CH, dtype=np.bool_)
+        ec = np.zeros(6)
+        sig = np.zeros(6)
+        tan = np.zeros((6, 6))
+        for j in range(6):
+            ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
+        copy_frame(state0, state1, p, nk)
+        m = 0
+        for k in range(nk):
+            # a chunk is CHUNK living meso-structures (the buckled ones cost their byte)
+            if (sb0[p, so + k] & BUCKLED) != BUCKLED:
+                idx[m] = k
+                _gather(state0, sb0, p, so, k, m, hb, mb, alive, rot3)
+                m += 1
+            if m == CHUNK or (k == nk - 1 and m > 0):
+                for i in range(m, CHUNK):  # a short last chunk: its idle lanes
+                    alive[i] = False
+                _strain_pass(hb, mb, m, ec)
+                # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
+                _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
+                _outputs_pass(hb, CHUNK + m, kn, kt, two_r, open_tol, with_tangent)
+                _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights,
+                              wofs, event_mode, hexagon_wise)
+                _weighted_pass(hb, mb, m, with_tangent)
+                _sums(mb, m, sig, tan, with_tangent)
+                m = 0
+        finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
+
+
+update_kernel_lanes = numba.njit(**_LANES_JIT)(_named(_update_lanes, "update_kernel_lanes"))
+update_kernel_lanes_threads = numba.njit(parallel=True, **_LANES_JIT)(
+    _named(_update_lanes, "update_kernel_lanes_threads"))

@@ -1,0 +1,162 @@
+"""The renewal ``turnover``: meso-structures regained as the point is sheared (Numba).
+
+Applied in place once per committed load step (:meth:`H3DMaterial.commit_renewal`);
+H3D-NOTES and ``demos/report/critical_state.md`` give the mechanism and its
+calibration. State layout: :mod:`h3d_fenicsx.law.layout` (the per-point weights and
+the strain at the last renewal follow the status bytes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from h3d_fenicsx.law.kernel import _JIT, _JIT_INLINE, _sofs, store, to_meso_sign
+from h3d_fenicsx.law.layout import BUCKLED_A, D1, D3, E0, L1, L2, L3, N_REF, NFIELDS, NX, T1, T3
+
+__all__ = ["N_REF", "alpha_of_void_ratio", "renewal_kernel"]
+
+# Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
+_ALPHA_LO = math.radians(45.0)
+_ALPHA_HI = math.acos((math.sqrt(7.0 / 3.0) - 1.0) / 2.0)
+#: Per-point doubles of the renewal block after the meso-structures: the weights (K),
+#: then the total strain at the last renewal (6, Mandel, tension positive).
+
+
+@numba.njit(**_JIT_INLINE)
+def _e_of_cos(c):
+    """Eq. (20): void ratio of a meso-structure whose opening angle has cosine c."""
+    return (-4.0 * c * c * c - 6.0 * c * c + 4.0 * c + 6.0) / math.pi - 1.0
+
+
+@numba.njit(**_JIT)
+def alpha_of_void_ratio(e):
+    """Eq. (20) inverted at the void ratio ``e`` (rad; bisection to round-off), clamped
+    to the domain [45, 74.71] deg where (20) is a bijection."""
+    lo = _ALPHA_LO
+    hi = _ALPHA_HI
+    if e <= _e_of_cos(math.cos(lo)):
+        return lo
+    if e >= _e_of_cos(math.cos(hi)):
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _e_of_cos(math.cos(mid)) < e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@numba.njit(**_JIT_INLINE)
+def _fresh(s, c, delta, two_r):
+    """A fresh hexagon, opening angle (sin s, cos c), overlap ``delta`` on contact 1,
+    T1 = 0: returns (l1, l2, d1). The balance row (9c) with T1 = 0 gives N2 = N1 cos(alpha),
+    so contact 2 has the overlap delta cos(alpha); eq. (8): l1 = d2 + 2 d1 cos(alpha),
+    l2 = 2 d1 sin(alpha). With delta = 0 it is the stress-free initial meso-structure."""
+    d1 = two_r - delta
+    d2 = two_r - delta * c
+    return d2 + 2.0 * d1 * c, 2.0 * d1 * s, d1
+
+
+@numba.njit(**_JIT)
+def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
+    """Renewal ``turnover``, applied in place once per committed load step.
+
+    The drive is the strain increment since the last renewal, ``de`` (compression
+    positive, from the total strain and the renewal block's reference), through its
+    deviator: ``deq = sqrt(2/3 dev(de) : dev(de))`` and, per meso-structure,
+    ``g_k = n_k . dev(de) . n_k`` (row 0 of its Mandel rotation). Both vanish for an
+    isotropic increment and are frame invariant. With the pool ``P = 1 - sum of the
+    weights w_k of the living meso-structures`` (what buckling lost):
+
+    * gains: ``P`` decreases by ``P min(1, deq / gamma)``, shared over the orientations
+      the increment compresses, ``dw_k = gain w0_k <g_k>_+ / sum_j w0_j <g_j>_+``
+      (w0: the set's weights, the isotropic measure); an orientation whose
+      meso-structure had buckled is reborn as a fresh one (:func:`_fresh`) at the
+      opening angle of the current void ratio (eq. 20 read at e) with the overlap
+      ``chi`` times the mean overlap of the living contacts, and weight dw_k;
+    * turnover: in every living meso-structure a fraction
+      ``f = dw_k / (w_k + dw_k) + deq / gamma`` (at most 1) of its population is
+      replaced by fresh ones at that angle with its own overlaps: l1, l2, l3 and
+      T1, T3 are mixed, ``(1 - f) x + f x_fresh`` (T_fresh = 0), sin/cos follow from
+      eq. (8), d1, d3 (the overlaps) are kept; the next step restores (9c).
+
+    Weights stay positive and ``sum w_k + P = 1``. Returns the number of points renewed
+    (a non-zero deviatoric drive); the caller re-equilibrates them.
+    """
+    n = state.shape[0]
+    so = _sofs(nk)
+    sbv = state.view(np.uint8)
+    wofs = so // 8 + (nk + 7) // 8  # the weights follow the status bytes
+    rofs = wofs + nk
+    total = 0
+    g = np.empty(nk)
+    dev = np.empty(6)
+    for p in range(n):
+        for j in range(6):
+            dev[j] = to_meso_sign(state[p, 1 + j] - state[p, rofs + j])  # sign: entry
+            state[p, rofs + j] = state[p, 1 + j]
+        tr3 = (dev[0] + dev[1] + dev[2]) / 3.0
+        for j in range(3):
+            dev[j] -= tr3
+        dd = 0.0
+        for j in range(6):
+            dd += dev[j] * dev[j]
+        deq = math.sqrt(2.0 / 3.0 * dd)
+        if not deq > 1e-12 * abs(tr3):
+            continue  # no deviator (below it: round-off of an isotropic increment)
+        total += 1
+        e = (1.0 + state[p, E0]) * math.exp(-state[p, 0]) - 1.0
+        alpha = alpha_of_void_ratio(e)
+        s_new = math.sin(alpha)
+        c_new = math.cos(alpha)
+        living = 0.0
+        acc = 0.0
+        gsum = 0.0
+        for k in range(nk):
+            gk = 0.0
+            for j in range(6):
+                gk += rot[k, 0, j] * dev[j]
+            g[k] = gk
+            if gk > 0.0:
+                gsum += w0[k] * gk
+            if (sbv[p, so + k] & BUCKLED_A) == 0:  # meso buckling: both or none
+                wk = state[p, wofs + k]
+                living += wk
+                acc += wk * ((two_r - state[p, NX + NFIELDS * k + D1])
+                             + (two_r - state[p, NX + NFIELDS * k + D3]))
+        pool = max(1.0 - living, 0.0)
+        dbar = 0.5 * acc / living if living > 0.0 else 0.0
+        rate = min(1.0, deq / gamma)
+        gain = pool * rate if gsum > 0.0 else 0.0
+        for k in range(nk):
+            dw = gain * w0[k] * g[k] / gsum if (gain > 0.0 and g[k] > 0.0) else 0.0
+            st = np.int64(sbv[p, so + k])
+            if (st & BUCKLED_A) != 0:
+                if dw > 0.0:  # rebirth of an empty orientation
+                    l1, l2, d1 = _fresh(s_new, c_new, chi * dbar, two_r)
+                    store(state, sbv, p, k, nk, so, l1, l2, l2, d1, 0.0, d1, 0.0, 0)
+                    state[p, wofs + k] = dw
+                continue
+            wk = state[p, wofs + k]
+            f = min(1.0, dw / (wk + dw) + deq / gamma)
+            d1 = state[p, NX + NFIELDS * k + D1]
+            d3 = state[p, NX + NFIELDS * k + D3]
+            la1, la2, _ = _fresh(s_new, c_new, two_r - d1, two_r)
+            lb1, lb3, _ = _fresh(s_new, c_new, two_r - d3, two_r)
+            l1 = (1.0 - f) * state[p, NX + NFIELDS * k + L1] + f * 0.5 * (la1 + lb1)
+            l2 = (1.0 - f) * state[p, NX + NFIELDS * k + L2] + f * la2
+            l3 = (1.0 - f) * state[p, NX + NFIELDS * k + L3] + f * lb3
+            # eq. (8) across n: sin(alpha) = l2 / (2 d1) stays below 1 (the mixture of
+            # two admissible hexagons may cross it by a hair)
+            l2 = min(l2, 1.999998 * d1)
+            l3 = min(l3, 1.999998 * d3)
+            store(state, sbv, p, k, nk, so, l1, l2, l3, d1, (1.0 - f) * state[p, NX + NFIELDS * k + T1],
+                  d3, (1.0 - f) * state[p, NX + NFIELDS * k + T3], st)
+            state[p, wofs + k] = wk + dw
+    return total
+
+
