@@ -101,6 +101,9 @@ def _checkpointed_run(comm, mesh, out, preload, **kw):
 @pytest.mark.parametrize("change, message", [
     (dict(n_ranks=7), "n ranks"),
     (dict(state_layout="h3d-v0"), "state layout"),
+    # the layout of the versions before the packed state (12 doubles per meso-structure)
+    (dict(state_layout="h3d-v2: NX=9 (eps_v, strain, e0, V0), NF=12 (l1 l2 l3 d1 sA cA T1 d3 "
+                        "sB cB T3 status)"), "state layout h3d-v2 of an earlier version"),
     (dict(mesh_sha256="0" * 64), "mesh sha256"),
     (dict(format=99), "format"),
 ])

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law import layout as K
+from h3d_fenicsx.law.hexagon import hex_step
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.kernel_numpy import numpy_update
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
@@ -146,7 +147,7 @@ def test_elastic_hexagon_stiffness_eq_b4(alpha, t_ratio):
     k22 = (f1a - kt * d1 * c) * 3 * c - s * (b * s + b - f2 + 2 * kn * d1 * s)
     kb4 = np.array([[k11, k12], [k21, k22]]) / det
     h = 1e-7 * l1  # central differences on tiny increments (1e-3 of the overlap)
-    fd, slid = _fd_hexagon(K._hex_step, l1, l2, d1, s, c, t1, h)
+    fd, slid = _fd_hexagon(hex_step, l1, l2, d1, s, c, t1, h)
     assert not slid
     assert np.abs(fd - kb4).max() < 1e-7 * np.abs(kb4).max()
 
@@ -171,7 +172,7 @@ def test_plastic_hexagon_stiffness_notes_general_form():
         for sign in (1.0, -1.0):
             dl = base.copy()
             dl[j] += sign * 0.1 * h
-            r = K._hex_step(l1, l2, dl[0], dl[1], d1, s, c, t1, kn, PAR.kt, mu, 2 * PAR.r_g)
+            r = hex_step(l1, l2, dl[0], dl[1], d1, s, c, t1, kn, PAR.kt, mu, 2 * PAR.r_g)
             assert r[4], "expected sliding"
             fs.append(_hexagon_forces(*r[:4]))
         out[:, j] = (fs[0] - fs[1]) / (0.2 * h)
@@ -205,18 +206,21 @@ def _balance_residual(mat, s):
 def _scrambled_buckled(s):
     """``s`` with every stored field of the buckled hexagons replaced by nonsense.
 
-    Hexagon A: d1, sin, cos, T1 (and l2); B: d3, sin, cos, T3 (and l3); l1 too when both
-    are buckled. The status word is kept.
+    Hexagon A: d1, T1; B: d3, T3; l1, l2, l3 too when both are buckled (a buckled
+    hexagon of a living meso-structure still moves with its branch vector, and the
+    angle of eq. 8 comes from it). The status bytes are kept.
     """
     out = s.copy()
-    m = out[:, K.NX:].reshape(s.shape[0], -1, K.NF)
-    st = m[..., K.ST].astype(np.int64)
+    k = (s.shape[1] - K.NX) * 8 // (8 * K.NFIELDS + 1)
+    while K.state_size(k, False) > s.shape[1]:
+        k -= 1
+    st = K.status(out, k).astype(np.int64)
     dead_a, dead_b = (st & K.BUCKLED_A) != 0, (st & K.BUCKLED_B) != 0
-    for dead, fields in ((dead_a, (K.L2, K.D1, K.SA, K.CA, K.T1)),
-                         (dead_b, (K.L3, K.D3, K.SB, K.CB, K.T3)),
-                         (dead_a & dead_b, (K.L1,))):
+    for dead, fields in ((dead_a, (K.D1, K.T1)), (dead_b, (K.D3, K.T3)),
+                         (dead_a & dead_b, (K.L1, K.L2, K.L3))):
         for f in fields:
-            m[..., f] = np.where(dead, 0.37 + 1e3 * f, m[..., f])
+            view = K.field(out, k, f)
+            view[...] = np.where(dead, 0.37 + 1e3 * f, view)
     return out
 
 
@@ -411,7 +415,9 @@ def test_tangent_against_central_differences(localisation, general):
 
 
 def test_fast_and_general_kernels_agree():
-    mats = [material("turned:6x6x8", event_mode=False, n_substeps=3) for _ in range(2)]
+    # the vectorised kernel (normal projection, one sub-step) against the scalar one: the
+    # same equations, sums in another order and fused multiply-adds (round-off only)
+    mats = [material("turned:6x6x8", event_mode=False, n_substeps=1) for _ in range(2)]
     mats[1]._general_kernel = True
     s = [preload(m, n=2) for m in mats]
     de = np.array([shear(-2e-4), [-2e-4, 1e-4, 0.5e-4, 3e-5, -2e-5, 1e-5]])
@@ -421,7 +427,8 @@ def test_fast_and_general_kernels_agree():
         np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-12 * P0)
         np.testing.assert_allclose(out[0][1], out[1][1], rtol=0,
                                    atol=1e-12 * np.abs(out[0][1]).max())
-        np.testing.assert_array_equal(s[0][:, K.NX + K.ST::K.NF], s[1][:, K.NX + K.ST::K.NF])
+        k = mats[0].orientations.size
+        np.testing.assert_array_equal(K.status(s[0], k), K.status(s[1], k))
 
 
 # -- buckling, events ------------------------------------------------------------------
@@ -439,7 +446,8 @@ def test_numpy_reference_agrees_through_buckling():
         st, _, s = step(mat, s, shear(-2e-4))
         stn, sn = numpy_update(shear(-2e-4), sn, *args, nsub=2, event_mode=False)
         np.testing.assert_allclose(stn, st[0], rtol=0, atol=1e-10 * P0)
-        np.testing.assert_array_equal(sn[K.NX + K.ST::K.NF], s[0, K.NX + K.ST::K.NF])
+        k = mat.orientations.size
+        np.testing.assert_array_equal(K.status(sn[None], k), K.status(s, k))
         # the stress of the step is the stress carried by its end state
         np.testing.assert_allclose(mat.stress_of(s)[0], st[0], rtol=0, atol=1e-12 * P0)
     assert mat.quantities(s)["buckled_fraction"][0] > 0.3
@@ -500,7 +508,7 @@ def test_event_and_immediate_modes_agree_on_the_buckled_set_and_stay_irreversibl
 # -- interface --------------------------------------------------------------------------
 def test_interface_contract():
     mat = material("product:4x4x4")
-    assert mat.state_size == K.NX + K.NF * 64 and K.NF <= 14
+    assert mat.state_size == K.state_size(64, False) == K.NX + 7 * 64 + 8
     s0 = mat.initial_state(3)
     keep = s0.copy()
     de = np.tile(-1e-4 * ISO, (3, 1))

@@ -33,7 +33,7 @@ import math
 import numpy as np
 import pytest
 
-from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law import layout as K
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.orientations import OrientationSet
 from h3d_fenicsx.law.parameters import H3DParameters
@@ -92,32 +92,33 @@ def one_meso(frame, params=PAR, **kw):
 
 
 def make_state(br, hex_a, hex_b, eps_v=0.0, strain=None, status=0, params=PAR):
-    """State of one point with one meso-structure (layout: kernel module docstring).
+    """State of one point with one meso-structure (layout: :mod:`h3d_fenicsx.law.layout`).
 
     ``hex_a = (d1, alpha1, T1)``, ``hex_b = (d3, alpha2, T3)``, branch vector
-    ``br = (l1, l2, l3)``.
+    ``br = (l1, l2, l3)``. The angles are not stored: the kernel reads them from eq. (8),
+    sin(alpha1) = l2 / (2 d1), so ``br`` must agree with them.
     """
-    s = np.zeros((1, K.NX + K.NF))
+    s = np.zeros((1, K.state_size(1, False)))
     s[0, 0] = eps_v
     s[0, K.E0], s[0, K.V0] = params.e0, params.meso_volume0
     if strain is not None:
         s[0, 1:7] = strain
-    m = s[0, K.NX:]
+    m = s[0, K.NX:K.NX + K.NFIELDS]
     m[[K.L1, K.L2, K.L3]] = br
-    for (d, a, t), (i_d, i_s, i_c, i_t) in ((hex_a, (K.D1, K.SA, K.CA, K.T1)),
-                                            (hex_b, (K.D3, K.SB, K.CB, K.T3))):
-        m[[i_d, i_s, i_c, i_t]] = d, math.sin(a), math.cos(a), t
-    m[K.ST] = status
+    for (d, a, t), (i_d, i_t), lt in ((hex_a, (K.D1, K.T1), br[1]), (hex_b, (K.D3, K.T3), br[2])):
+        assert math.isclose(lt, 2.0 * d * math.sin(a), rel_tol=1e-12), "br and alpha disagree"
+        m[[i_d, i_t]] = d, t
+    K.status(s, 1)[0, 0] = status
     return s
 
 
 def read_state(s):
     """``(br, (d1, alpha1, T1), (d3, alpha2, T3), status)`` of a one-meso state."""
-    m = s[0, K.NX:]
+    m = s[0, K.NX:K.NX + K.NFIELDS]
     br = m[[K.L1, K.L2, K.L3]]
-    ha = (m[K.D1], math.atan2(m[K.SA], m[K.CA]), m[K.T1])
-    hb = (m[K.D3], math.atan2(m[K.SB], m[K.CB]), m[K.T3])
-    return br, ha, hb, int(m[K.ST])
+    ha = (m[K.D1], math.asin(0.5 * m[K.L2] / m[K.D1]), m[K.T1])
+    hb = (m[K.D3], math.asin(0.5 * m[K.L3] / m[K.D3]), m[K.T3])
+    return br, ha, hb, int(K.status(s, 1)[0, 0])
 
 
 def run(mat, s0, deps, tangent=False):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from h3d_fenicsx.law import kernel as kernel_layout
+from h3d_fenicsx.law import layout as kernel_layout
 from h3d_fenicsx.law.elastic import LinearElastic
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.parameters import default_parameters
@@ -72,7 +72,7 @@ def test_h3d_buckled_meso_structures_stay_buckled_through_cycles():
 
     def keep(step, driver):
         lay = kernel_layout
-        st = driver.state[0, lay.NX:].reshape(-1, lay.NF)[:, lay.ST].astype(np.int64)
+        st = lay.status(driver.state, mat.orientations.size)[0].astype(np.int64)
         buckled.append((st & 3) != 0)
 
     opt = driver.DriverOptions(on_step=keep)

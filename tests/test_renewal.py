@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from reference import h3d_reference as ref
 
-from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law import layout as K
+from h3d_fenicsx.law.renewal_kernel import alpha_of_void_ratio
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.law.orientations import OrientationSet, orientation_set
@@ -41,8 +42,8 @@ def material(name="axisym:16x16+sym", params=KFS, **kw):
 
 def weights_and_pool(mat, state):
     k = mat.orientations.size
-    w = state[:, K.NX + K.NF * k:K.NX + K.NF * k + k]
-    alive = (mat._meso(state)[..., K.ST].astype(np.int64) & K.BUCKLED_A) == 0
+    w = state[:, K.weights_offset(k):K.weights_offset(k) + k]
+    alive = (K.status(state, k).astype(np.int64) & K.BUCKLED_A) == 0
     return w, alive, 1.0 - np.where(alive, w, 0.0).sum(axis=1)
 
 
@@ -50,10 +51,10 @@ def test_published_law_has_no_renewal_block_and_is_never_touched():
     par = KFS.with_overrides(renewal="none")
     assert "renewal" not in par.to_dict() and "renewal_strain" not in par.to_dict()
     mat = material(params=par)
-    assert mat.state_size == K.NX + K.NF * mat.orientations.size and not mat.renews
-    # with the renewal: one weight per meso-structure and the strain of the last renewal
     k = mat.orientations.size
-    assert material().state_size == K.NX + (K.NF + 1) * k + 6  # at most 2 more per meso-structure
+    assert mat.state_size == K.state_size(k, False) and not mat.renews
+    # with the renewal: one weight per meso-structure and the strain of the last renewal
+    assert material().state_size == K.state_size(k, False) + k + 6  # 1 more per meso-structure
     res = isotropic_then_drained(mat, P0, 0.01, 1e-3, options=AXI)
     s = res.state.copy()
     assert mat.commit_renewal(res.state) == 0
@@ -72,7 +73,7 @@ def test_same_meso_state_with_and_without_renewal_under_isotropic_compression():
     assert np.array_equal(w[0], turn.orientations.weights) and alive.all() and pool[0] == 0.0
     # a purely isotropic increment renews nothing, even with a pool
     s = b.copy()
-    s[0, K.NX + K.ST] = float(K.BUCKLED_A | K.BUCKLED_B)
+    K.status(s, turn.orientations.size)[0, 0] = K.BUCKLED_A | K.BUCKLED_B
     s[0, 1:4] -= 1e-3
     before = s.copy()
     assert turn.commit_renewal(s) == 0
@@ -362,7 +363,7 @@ def test_bad_renewal_parameters_name_the_value_and_range():
         KFS.with_overrides(renewal_load=1.5)
     with pytest.raises(ValueError, match="needs buckling = 'meso'"):
         KFS.with_overrides(buckling="hexagon")
-    assert math.isclose(K.alpha_of_void_ratio(0.53), math.radians(48.12), abs_tol=2e-4)
+    assert math.isclose(alpha_of_void_ratio(0.53), math.radians(48.12), abs_tol=2e-4)
 
 
 def test_calibration_fits_renewal_parameters_only_with_a_renewal():

@@ -56,7 +56,7 @@ from test_law_hand_values import (
     to_mandel,
 )
 
-from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law import layout as K
 
 #: Overlaps 2 r_g - d are multiples of ulp(2 r_g) near 2 r_g (the subtraction is exact).
 ULP = math.ulp(TR)
@@ -80,7 +80,7 @@ def on_grid(x):
 
 def kernel_sin_cos(d, lt):
     """sin and cos of the opening angle as the kernel's sub-step recomputes them, eq. (8)."""
-    s = 0.5 * lt / d
+    s = 0.5 * lt * (1.0 / d)
     return s, math.sqrt(1.0 - s * s)
 
 
@@ -148,15 +148,13 @@ def heavy_hexagon(l1):
 
 
 def state_of(l1, lt_a, hex_a, lt_b, hex_b, status=0):
-    """One-meso state (``make_state``) storing the kernel's own sin, cos; and the hand
+    """One-meso state (``make_state``: the kernel derives sin, cos from it); and the hand
     model's start ``(br, (d, alpha, T) A, (d, alpha, T) B, eps_v)``."""
     br = np.array([l1, lt_a, lt_b])
     hand = []
     for d, s, c, t in (hex_a, hex_b):
         hand.append((d, math.atan2(s, c), t))
     s0 = make_state(br, hand[0], hand[1], status=status)
-    m = s0[0, K.NX:]
-    m[[K.SA, K.CA, K.SB, K.CB]] = hex_a[1], hex_a[2], hex_b[1], hex_b[2]
     return s0, (br, hand[0], hand[1], 0.0)
 
 
@@ -180,9 +178,11 @@ def band_case(contact, delta):
 
 def end_overlaps(s1):
     """Overlaps 2 r_g - d_i of contacts 1-4 in a one-meso state, eqs. (8), (A2)."""
-    m = s1[0, K.NX:]
-    return np.array([TR - m[K.D1], TR - (m[K.L1] - 2.0 * m[K.D1] * m[K.CA]),
-                     TR - m[K.D3], TR - (m[K.L1] - 2.0 * m[K.D3] * m[K.CB])])
+    m = s1[0, K.NX:K.NX + K.NFIELDS]
+    ca = kernel_sin_cos(m[K.D1], m[K.L2])[1]
+    cb = kernel_sin_cos(m[K.D3], m[K.L3])[1]
+    return np.array([TR - m[K.D1], TR - (m[K.L1] - 2.0 * m[K.D1] * ca),
+                     TR - m[K.D3], TR - (m[K.L1] - 2.0 * m[K.D3] * cb)])
 
 
 # -- expected regime (the rule) and the hand tangent ----------------------------------------
@@ -462,20 +462,14 @@ def test_zero_step_from_the_material_initial_state_opens_nothing(e0):
         assert np.abs(stress).max() < 1e-13 * KN / TR
 
 
-@pytest.mark.parametrize("e0", [
-    pytest.param(0.43, marks=pytest.mark.xfail(strict=True, reason=(
-        "the Coulomb check compares a round-off trial T (initial_state stores sin, cos "
-        "of alpha0, the sub-step recomputes them from eq. 8, 1 ulp apart) with a zero "
-        "cone: both hexagons take the sliding branch and its tangent"))),
-    0.53,
-    pytest.param(0.63, marks=pytest.mark.xfail(strict=True, reason="as for 0.43")),
-])
+@pytest.mark.parametrize("e0", [0.43, 0.53, 0.63, 0.75, 0.95])
 def test_zero_step_from_the_material_initial_state_slides_nothing(e0):
     """Coulomb (H3D-NOTES §1-2, ``|T1| <= tan(phi_g) N1``) holds with T = N = 0: a zero
     step from the stress-free initial state must stay on the elastic branch (no sliding
-    bit, sliding fraction 0). The code fails this where the stored sin and cos of alpha0
-    differ by an ulp from those eq. (8) gives (e0 = 0.43, 0.63 here): the tangent of the
-    step is then the sliding one, 35-50 % of max|C| away from the elastic one."""
+    bit, sliding fraction 0). The state stores no angle: the kernel derives sin and cos
+    from the branch and the distance (eq. 8) the same way at the start and at the end of
+    a step, so a zero step reproduces them to the bit (with stored angles, e0 = 0.43 and
+    0.63 failed here, 1 ulp apart, and the tangent was the sliding one)."""
     for localisation, general in CASES:
         mat = one_meso("turned", PAR.with_overrides(localisation=localisation, e0=e0))
         mat._general_kernel = general

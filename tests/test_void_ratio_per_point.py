@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from h3d_fenicsx.law import kernel as K
+from h3d_fenicsx.law import layout as K
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.orientations import orientation_set
 from h3d_fenicsx.law.parameters import E0_MAX, E0_MIN, H3DParameters, e0_to_alpha0

@@ -44,6 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
+from h3d_fenicsx.law.layout import OLD_LAYOUTS
+
 #: Format of the checkpoint folder (bumped when its content changes).
 FORMAT_VERSION = 1
 NAME = "checkpoint"
@@ -368,6 +370,11 @@ def check_compatible(meta: dict, expected: dict) -> None:
         if have == want:
             continue
         what = key.replace("_", " ")
+        if key == "state_layout" and isinstance(have, str) and have.startswith(OLD_LAYOUTS):
+            raise CheckpointError(
+                f"the checkpoint holds the state layout {have.split(':')[0]} of an earlier "
+                f"version; this version reads {str(want).split(':')[0]} only (7 doubles and a "
+                "status byte per meso-structure): run again from the start")
         if isinstance(have, dict) and isinstance(want, dict):  # name the entry that differs
             sub = next(k for k in sorted(set(have) | set(want), key=str)
                        if have.get(k) != want.get(k))

@@ -231,13 +231,18 @@ class H3DMaterial(Material):
         Keys: l1, l2, l3, d1..d4, alpha_a, alpha_b (deg), n1..n4, t1, t3 (N, compression
         positive), buckled_a/b, flagged_a/b, sliding_a/b (bool).
         """
+        with np.errstate(all="ignore"):  # the fields of a buckled one may be anything
+            return self._meso_state(np.ascontiguousarray(state, dtype=np.float64))
+
+    def _meso_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
         k = self.orientations.size
-        st = _lay.status(np.ascontiguousarray(state, dtype=np.float64), k).astype(np.int64)
+        st = _lay.status(state, k).astype(np.int64)
         kn, tr = self.params.kn, self._two_r
         out = {name: _lay.field(state, k, f).copy() for name, f in (
             ("l1", _lay.L1), ("l2", _lay.L2), ("l3", _lay.L3), ("d1", _lay.D1), ("d3", _lay.D3))}
         for h, lb, d, dn in (("a", "l2", "d1", "d2"), ("b", "l3", "d3", "d4")):
-            s = np.clip(0.5 * out[lb] / out[d], -1.0, 1.0)  # eq. (8) across n
+            # eq. (8) across n, formed as the kernel forms it (hexagon.start_angle)
+            s = np.clip(0.5 * out[lb] * (1.0 / out[d]), -1.0, 1.0)
             c = np.sqrt(1.0 - s * s)
             out[f"alpha_{h}"] = np.degrees(np.arctan2(s, c))
             out[dn] = out["l1"] - 2.0 * out[d] * c  # eq. (8) along n

@@ -45,8 +45,12 @@ BALANCE_MAXIT = 25
 
 @numba.njit(**_JIT_INLINE)
 def start_angle(l2, d1):
-    """(sin, cos) of a hexagon's opening angle from its state, eq. (8): s = l2 / (2 d1)."""
-    s = 0.5 * l2 / d1
+    """(sin, cos) of a hexagon's opening angle from its state, eq. (8): s = l2 / (2 d1).
+
+    Formed as :func:`balance` forms s' (``0.5 l2 (1 / x)``): at x = d1 the two agree to
+    the bit, so that a zero step leaves an unloaded hexagon unloaded (T1' = T1 exactly).
+    """
+    s = 0.5 * l2 * (1.0 / d1)  # as balance() forms it, so that a zero step keeps it
     return s, math.sqrt(max(1.0 - s * s, 0.0))
 
 
@@ -140,7 +144,7 @@ def hex_step(l1, l2, dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r):
                                                      two_r, True, xi)
     if bad:
         x = x0
-        sn = 0.5 * l2n / x
+        sn = 0.5 * l2n * (1.0 / x)
         cn = math.sqrt(max(1.0 - sn * sn, 1e-300))
         tn = xi * mu * kn * (two_r - x) if slide else t1
     return x, sn, cn, tn, slide, bad, rxc, txc

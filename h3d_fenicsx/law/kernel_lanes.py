@@ -77,8 +77,9 @@ M_H = 30    # 18 rows: H[a, q] = (G R)[a, q]
 _NM = 48
 
 _FAST_SUMS = dict(_JIT, fastmath={"reassoc", "nsz", "contract"})
-#: The update itself: fused multiply-adds allowed (round-off changes only).
-_LANES_JIT = dict(_JIT, fastmath={"contract"})
+#: The tangent's passes: fused multiply-adds allowed (round-off of the tangent only; the
+#: stress, the state and the regime flags are computed without, as by the scalar kernel).
+_FAST_TANGENT = dict(_JIT, fastmath={"contract"})
 
 
 @numba.njit(**_JIT_INLINE)
@@ -89,7 +90,7 @@ def _start_pass(hb, nh, kn, kt, mu, two_r):
         l2 = hb[H_L2 * _CH + h]
         d1 = hb[H_D1 * _CH + h]
         t1 = hb[H_T1 * _CH + h]
-        s = 0.5 * l2 / d1
+        s = 0.5 * l2 * (1.0 / d1)  # hexagon.start_angle
         c = math.sqrt(max(1.0 - s * s, 0.0))
         dl1 = -hb[H_EN * _CH + h] * l1  # dl_i = -E_i l_i (contraction shortens)
         dl2 = -hb[H_EV * _CH + h] * l2
@@ -117,6 +118,7 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
     """One Newton evaluation of the balance row (9c) on every lane (hexagon.balance,
     branch-free: the geometric limit s' >= 1 only sets H_BAD). With ``correct`` the
     step is applied to H_X; otherwise the end values at H_X are kept with the step."""
+    tol = BALANCE_TOL * two_r
     for h in range(nh):
         x = hb[H_X * _CH + h]
         d1 = hb[H_D1 * _CH + h]
@@ -145,7 +147,9 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
         if bad:
             hb[H_BAD * _CH + h] = 1.0
         if correct:
-            hb[H_X * _CH + h] = x + dx
+            # the scalar rule (hexagon.solve_balance): a correction below the
+            # tolerance is not applied, the values belong to the iterate
+            hb[H_X * _CH + h] = x + dx if abs(dx) > tol else x
         else:
             hb[H_DX * _CH + h] = dx
             hb[H_SN * _CH + h] = sn
@@ -216,8 +220,9 @@ def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
 
 
 @numba.njit(**_JIT_INLINE)
-def _outputs_pass(hb, nh, kn, kt, two_r, open_tol, with_tangent):
-    """Opening check, meso-stress (17) and, with the tangent, its two derivatives."""
+def _outputs_pass(hb, nh, kn, two_r, open_tol):
+    """Opening check (no fused multiply-adds: the overlaps are those of the scalar rule,
+    to the bit) and meso-stress (17)."""
     for h in range(nh):
         l1 = hb[H_L1 * _CH + h]
         l2 = hb[H_L2 * _CH + h]
@@ -235,42 +240,58 @@ def _outputs_pass(hb, nh, kn, kt, two_r, open_tol, with_tangent):
         b = 4.0 * x * (n1 * sn - tn * cn)
         hb[H_SNN * _CH + h] = a * cn + 2.0 * n2 * d2
         hb[H_STT * _CH + h] = b * sn
-        if with_tangent:
-            d1 = hb[H_D1 * _CH + h]
-            s = hb[H_S * _CH + h]
-            c = hb[H_C * _CH + h]
-            ix = 1.0 / x
-            icn = 1.0 / cn
-            irx = -cn / hb[H_RXC * _CH + h]  # dx = -drx / R_x
-            tx = hb[H_TXC * _CH + h] * icn
-            elastic = hb[H_SLIDE * _CH + h] == 0.0
-            # u = E_n: dl1' = -l1, l2 fixed (hexagon.hex_dir with a zero start)
-            xu = kn * l1 * irx
-            su = -sn * xu * ix
-            cu = -sn * su * icn
-            tu = tx * xu
-            # v = E_t (or E_w): dl2' = -l2
-            dsx = -0.5 * l2 * ix
-            dcx = -sn * dsx * icn
-            dtx = kt * d1 * (c * dsx - s * dcx) if elastic else 0.0
-            xv = (kn * (3.0 * x - two_r) * dcx - dtx * (1.0 + sn) - tn * dsx) * irx
-            sv = dsx - sn * xv * ix
-            cv = -sn * sv * icn
-            tv = dtx + tx * xv
-            # hexagon.stress_dir along u (dl1 = -l1) and v (dl1 = 0)
-            dd2u = -l1 - 2.0 * (xu * cn + x * cu)
-            dd2v = -2.0 * (xv * cn + x * cv)
-            n1x = n1 * x
-            f1 = kn * x - n1  # d(n1 x)/dx = -(kn x - n1)
-            ttu = (tu * x + tn * xu) * cn * sn + tn * x * (cu * sn + cn * su)
-            ttv = (tv * x + tn * xv) * cn * sn + tn * x * (cv * sn + cn * sv)
-            m2 = 2.0 * (n2 - kn * d2)
-            hb[H_GNU * _CH + h] = (4.0 * (-f1 * xu * cn * cn + 2.0 * n1x * cn * cu) + 4.0 * ttu
-                                   + m2 * dd2u)
-            hb[H_GNV * _CH + h] = (4.0 * (-f1 * xv * cn * cn + 2.0 * n1x * cn * cv) + 4.0 * ttv
-                                   + m2 * dd2v)
-            hb[H_GTU * _CH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
-            hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
+
+
+@numba.njit(**_FAST_TANGENT)
+def _tangent_pass(hb, nh, kn, kt, two_r):
+    """The two derivatives of each hexagon's meso-stress (17): hexagon.hex_dir from a
+    zero start (one sub-step), then hexagon.stress_dir (fused multiply-adds allowed)."""
+    for h in range(nh):
+        l1 = hb[H_L1 * _CH + h]
+        l2 = hb[H_L2 * _CH + h]
+        l1n = l1 + hb[H_DL1 * _CH + h]
+        x = hb[H_X * _CH + h]
+        sn = hb[H_SN * _CH + h]
+        cn = hb[H_CN * _CH + h]
+        tn = hb[H_TN * _CH + h]
+        d2 = l1n - 2.0 * x * cn
+        n1 = kn * (two_r - x)
+        n2 = kn * (two_r - d2)
+        d1 = hb[H_D1 * _CH + h]
+        s = hb[H_S * _CH + h]
+        c = hb[H_C * _CH + h]
+        ix = 1.0 / x
+        icn = 1.0 / cn
+        irx = -cn / hb[H_RXC * _CH + h]  # dx = -drx / R_x
+        tx = hb[H_TXC * _CH + h] * icn
+        elastic = hb[H_SLIDE * _CH + h] == 0.0
+        # u = E_n: dl1' = -l1, l2 fixed (hexagon.hex_dir with a zero start)
+        xu = kn * l1 * irx
+        su = -sn * xu * ix
+        cu = -sn * su * icn
+        tu = tx * xu
+        # v = E_t (or E_w): dl2' = -l2
+        dsx = -0.5 * l2 * ix
+        dcx = -sn * dsx * icn
+        dtx = kt * d1 * (c * dsx - s * dcx) if elastic else 0.0
+        xv = (kn * (3.0 * x - two_r) * dcx - dtx * (1.0 + sn) - tn * dsx) * irx
+        sv = dsx - sn * xv * ix
+        cv = -sn * sv * icn
+        tv = dtx + tx * xv
+        # hexagon.stress_dir along u (dl1 = -l1) and v (dl1 = 0)
+        dd2u = -l1 - 2.0 * (xu * cn + x * cu)
+        dd2v = -2.0 * (xv * cn + x * cv)
+        n1x = n1 * x
+        f1 = kn * x - n1  # d(n1 x)/dx = -(kn x - n1)
+        ttu = (tu * x + tn * xu) * cn * sn + tn * x * (cu * sn + cn * su)
+        ttv = (tv * x + tn * xv) * cn * sn + tn * x * (cv * sn + cn * sv)
+        m2 = 2.0 * (n2 - kn * d2)
+        hb[H_GNU * _CH + h] = (4.0 * (-f1 * xu * cn * cn + 2.0 * n1x * cn * cu) + 4.0 * ttu
+                               + m2 * dd2u)
+        hb[H_GNV * _CH + h] = (4.0 * (-f1 * xv * cn * cn + 2.0 * n1x * cn * cv) + 4.0 * ttv
+                               + m2 * dd2v)
+        hb[H_GTU * _CH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
+        hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
 
 
 @numba.njit(**_FAST_SUMS)
@@ -474,7 +495,9 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
                 _strain_pass(hb, mb, m, ec)
                 # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
                 _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
-                _outputs_pass(hb, CHUNK + m, kn, kt, two_r, open_tol, with_tangent)
+                _outputs_pass(hb, CHUNK + m, kn, two_r, open_tol)
+                if with_tangent:
+                    _tangent_pass(hb, CHUNK + m, kn, kt, two_r)
                 _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights,
                               wofs, event_mode, hexagon_wise)
                 _weighted_pass(hb, mb, m, with_tangent)
@@ -483,6 +506,6 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
         finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
 
 
-update_kernel_lanes = numba.njit(**_LANES_JIT)(_named(_update_lanes, "update_kernel_lanes"))
-update_kernel_lanes_threads = numba.njit(parallel=True, **_LANES_JIT)(
+update_kernel_lanes = numba.njit(**_JIT)(_named(_update_lanes, "update_kernel_lanes"))
+update_kernel_lanes_threads = numba.njit(parallel=True, **_JIT)(
     _named(_update_lanes, "update_kernel_lanes_threads"))

@@ -1,6 +1,7 @@
 """Plain vectorised NumPy version of the 3D-H update (stress only, normal projection).
 
-The same algorithm and state layout as :mod:`h3d_fenicsx.law.kernel`, written
+The same algorithm and state layout (:mod:`h3d_fenicsx.law.layout`, the published
+law's: no renewal block) as :mod:`h3d_fenicsx.law.kernel`, written
 independently with whole-array operations over the orientations of one point. It is
 the comparison of ``demos/benchmark_kernel.py`` and an independent check of the Numba
 kernel in the tests; it is not meant for production use.
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from h3d_fenicsx.law import kernel as _k
+from h3d_fenicsx.law import layout as _k
 
 
 def _end_geometry(x, l2n):
@@ -83,16 +84,20 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, nsub=1, event_mo
     """
     ec = -np.asarray(deps, dtype=np.float64)  # compression positive at the meso level
     state1 = state0.copy()
-    m = state1[_k.NX:].reshape(-1, _k.NF)
-    st = m[:, _k.ST].astype(np.int64)
+    nk = weights.shape[0]
+    m = state1[_k.NX:_k.NX + _k.NFIELDS * nk].reshape(nk, _k.NFIELDS)
+    stat = _k.status(state1.reshape(1, -1), nk)[0]
+    st = stat.astype(np.int64)
     alive_a = (st & _k.BUCKLED_A) == 0
     alive_b = (st & _k.BUCKLED_B) == 0
     live = alive_a | alive_b
     st = np.where(live, st & ~(_k.SLIDE_A | _k.SLIDE_B), st)
     e = rot[:, :3, :] @ ec / nsub  # [K, 3] local normal strains per sub-step
     l1, l2, l3 = m[:, _k.L1].copy(), m[:, _k.L2].copy(), m[:, _k.L3].copy()
-    d1, sa, ca, t1 = (m[:, i].copy() for i in (_k.D1, _k.SA, _k.CA, _k.T1))
-    d3, sb, cb, t3 = (m[:, i].copy() for i in (_k.D3, _k.SB, _k.CB, _k.T3))
+    d1, t1, d3, t3 = (m[:, i].copy() for i in (_k.D1, _k.T1, _k.D3, _k.T3))
+    with np.errstate(invalid="ignore", divide="ignore"):  # dead fields may be anything
+        sa, sb = 0.5 * l2 / d1, 0.5 * l3 / d3  # eq. (8) across n
+        ca, cb = np.sqrt(1.0 - sa * sa), np.sqrt(1.0 - sb * sb)
     slide_a = np.zeros(len(st), bool)
     slide_b = np.zeros(len(st), bool)
     tol = -event_tol * two_r
@@ -123,10 +128,10 @@ def numpy_update(deps, state0, rot, weights, kn, kt, mu, two_r, nsub=1, event_mo
             live = alive_a | alive_b
     st = st | np.where(alive_a & slide_a, _k.SLIDE_A, 0) | np.where(alive_b & slide_b,
                                                                       _k.SLIDE_B, 0)
-    for i, v in zip((_k.L1, _k.L2, _k.L3, _k.D1, _k.SA, _k.CA, _k.T1, _k.D3, _k.SB, _k.CB, _k.T3),
-                    (l1, l2, l3, d1, sa, ca, t1, d3, sb, cb, t3), strict=True):
-        m[:, i] = v
-    m[:, _k.ST] = st
+    for i, v in zip((_k.L1, _k.L2, _k.L3, _k.D1, _k.T1, _k.D3, _k.T3),
+                    (l1, l2, l3, d1, t1, d3, t3), strict=True):
+        m[:, i] = np.where(live, v, m[:, i])
+    stat[:] = st
     a1, a2 = _meso_stress(l1, d1, sa, ca, t1, kn, two_r)
     b1, b3 = _meso_stress(l1, d3, sb, cb, t3, kn, two_r)
     loc = np.stack([np.where(alive_a, a1, 0.0) + np.where(alive_b, b1, 0.0),
