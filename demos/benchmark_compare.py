@@ -166,7 +166,7 @@ def version_env(tree, cache):
     """The environment of one version's runs: its tree first on PYTHONPATH (the other
     tree left out), its Numba cache, one thread."""
     env = dict(os.environ)
-    others = {str(ROOT), str(tree)}
+    others = {str(ROOT), str(Path(tree).resolve())}
     kept = [p for p in env.get("PYTHONPATH", "").split(os.pathsep)
             if p and str(Path(p).resolve()) not in others]
     env["PYTHONPATH"] = os.pathsep.join([str(tree), *kept])

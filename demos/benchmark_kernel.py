@@ -35,7 +35,7 @@ floor's time per lane (1 would be the floor itself).
 The script uses the package's public interface only (``H3DMaterial``, ``update``,
 ``meso_state``, ``quantities``, ``stress_of``, ``state_size``, ``commit_renewal``, the
 point drivers), so that it times other versions of the package too (``PYTHONPATH`` set
-to their tree; :mod:`demos.benchmark_compare` does so). The NumPy reference knows
+to their tree; ``demos/benchmark_compare.py`` does so). The NumPy reference knows
 the state layout ``h3d-v2`` only (12 doubles per meso-structure): with another layout
 (``H3DMaterial.state_layout``) that part is skipped with a note and its key is null.
 
