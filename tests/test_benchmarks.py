@@ -88,7 +88,7 @@ def test_floor_source_counts_and_bitwise_result(bk, label):
     out = np.empty(23)
     bk.FLOORS[label](x, y, out)
     plain = _plain_lane(bk, label)
-    expected = np.array([plain(a, b) for a, b in zip(x, y)])
+    expected = np.array([plain(a, b) for a, b in zip(x, y, strict=True)])
     assert np.array_equal(out, expected)
     assert np.all((out > 2.0) & (out < 12.0))  # four chains, each in [0.5, 3]
 
