@@ -2,7 +2,8 @@
 
 Targets of the kernel and the demos are ratios measured on one machine in one sitting,
 so both versions run here, alternating: a git worktree of ``--ref`` is made in a
-temporary folder (removed at the end), then ``ref, new, ref, new, ...``, ``--runs``
+temporary folder (removed at the end; ``--ref-tree DIR``: an existing checkout instead,
+e.g. where git is missing), then ``ref, new, ref, new, ...``, ``--runs``
 times each, and for every key the min / median / max of the per-run values of both are
 printed with the ratio of the medians. Each run is a fresh process with that version's
 tree first on ``PYTHONPATH``, its own ``NUMBA_CACHE_DIR`` (one per version, kept over
@@ -27,8 +28,9 @@ line: ``{"ref": ..., "what": ..., "runs": ..., "keys": {key: {"ref": [min, media
 "new": [...], "ratio": r, "ratio_is": "new/ref" | "ref/new"}}}``. A run that fails
 (non-zero exit, no JSON line) stops the comparison with exit status 2 and one line.
 
-Usage: python demos/benchmark_compare.py [--ref COMMIT] [--runs N] [--what kernel|command]
-       [--command "..."] [--warmup N] [--json] [-- benchmark_kernel arguments]
+Usage: python demos/benchmark_compare.py [--ref COMMIT | --ref-tree DIR] [--runs N]
+       [--what kernel|command] [--command "..."] [--warmup N] [--json]
+       [-- benchmark_kernel arguments]
 """
 
 from __future__ import annotations
@@ -94,6 +96,9 @@ def _count0(text):
 def build_parser():
     ap = _Parser(prog="benchmark_compare.py", description=__doc__.splitlines()[0])
     ap.add_argument("--ref", default=DEFAULT_REF, help=f"reference commit (default {DEFAULT_REF})")
+    ap.add_argument("--ref-tree", type=Path, default=None, metavar="DIR",
+                    help="an existing checkout of the reference instead of a worktree of --ref "
+                         "(kept; e.g. where git is not available)")
     ap.add_argument("--runs", type=_count, default=3, help="runs of each version (default 3)")
     ap.add_argument("--what", choices=("kernel", "command"), default="kernel",
                     help="what to time (default kernel)")
@@ -155,7 +160,11 @@ def summarise(ref_runs, new_runs):
 
 # -- the runs --------------------------------------------------------------------------
 def _git(*args, cwd=ROOT):
-    res = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
+    try:
+        res = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
+    except FileNotFoundError:
+        raise CompareError("git is not on PATH: give the reference as a checkout with "
+                           "--ref-tree DIR") from None
     if res.returncode != 0:
         last = (res.stderr.strip().splitlines() or ["(no message)"])[-1]
         raise CompareError(f"git {' '.join(args)} failed: {last}")
@@ -184,7 +193,10 @@ def _last_line(text):
 def run_once(cmd, env, cwd, label, what):
     """One run: ``(stdout, wall seconds)``; a non-zero exit raises :class:`CompareError`."""
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
+    try:
+        res = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
+    except OSError as exc:  # e.g. the command's program is not on PATH
+        raise CompareError(f"{what} of {label} could not start: {exc}") from None
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         raise CompareError(f"{what} of {label} failed (exit {res.returncode}): "
@@ -261,20 +273,33 @@ def main(argv=None):
     ref_tree = tmp / "ref"
     added = False
     try:
-        try:
-            commit = _git("rev-parse", "--verify", "--quiet", f"{args.ref}^{{commit}}")
-        except CompareError:
-            raise CompareError(f"--ref {args.ref!r} is not allowed: it must name a commit of "
-                               f"the repository at {ROOT}") from None
-        _git("worktree", "add", "--detach", str(ref_tree), commit)
-        added = True
+        if args.ref_tree is not None:
+            ref_tree = args.ref_tree.resolve()
+            if not (ref_tree / "h3d_fenicsx" / "__init__.py").is_file():
+                raise CompareError(f"--ref-tree {str(args.ref_tree)!r} is not allowed: it must "
+                                   "be a checkout of the package (h3d_fenicsx/ in it)")
+            commit = f"the tree {ref_tree}"
+            where = f"the checkout {ref_tree}"
+        else:
+            try:
+                commit = _git("rev-parse", "--verify", "--quiet", f"{args.ref}^{{commit}}")
+            except CompareError as exc:
+                if "PATH" in str(exc):
+                    raise
+                raise CompareError(f"--ref {args.ref!r} is not allowed: it must name a commit "
+                                   f"of the repository at {ROOT}") from None
+            _git("worktree", "add", "--detach", str(ref_tree), commit)
+            added = True
+            where = f"{args.ref} = {commit[:10]} (worktree {ref_tree})"
         trees = {"ref": ref_tree, "new": ROOT}
         caches = {v: tmp / f"numba-cache-{v}" for v in trees}
-        head = _git("rev-parse", "--short", "HEAD")
-        dirty = " (uncommitted changes)" if _git("status", "--porcelain", "--untracked-files=no") \
-            else ""
-        say(f"ref {args.ref} = {commit[:10]} (worktree {ref_tree}); new = the working tree "
-            f"{ROOT} at {head}{dirty}")
+        try:
+            head = _git("rev-parse", "--short", "HEAD")
+            dirty = " (uncommitted changes)" if _git(
+                "status", "--porcelain", "--untracked-files=no") else ""
+        except CompareError:
+            head, dirty = "?", ""
+        say(f"ref: {where}; new: the working tree {ROOT} at {head}{dirty}")
         say(f"what: {args.what}; {args.runs} runs each, alternating, one thread"
             + (f"; {args.warmup} warm-up runs each" if args.warmup else ""), flush=True)
         ref_runs, new_runs = compare(args, extra, trees, caches, say)
@@ -285,12 +310,13 @@ def main(argv=None):
         if added:
             subprocess.run(["git", "worktree", "remove", "--force", str(ref_tree)], cwd=ROOT,
                            capture_output=True)
+            subprocess.run(["git", "worktree", "prune"], cwd=ROOT, capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
-        subprocess.run(["git", "worktree", "prune"], cwd=ROOT, capture_output=True)
     summary = summarise(ref_runs, new_runs)
     if args.json:
-        print(json.dumps({"ref": args.ref, "commit": commit, "what": args.what,
-                          "runs": args.runs, "keys": summary}))
+        ref = args.ref if args.ref_tree is None else str(ref_tree)
+        print(json.dumps({"ref": ref, "commit": commit, "what": args.what, "runs": args.runs,
+                          "keys": summary}))
     else:
         print("\n" + format_table(summary))
     return 0

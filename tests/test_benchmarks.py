@@ -230,12 +230,35 @@ def test_compare_command_mode_runs_each_version_in_its_tree():
     assert k["wall_s"]["ratio"] == pytest.approx(k["wall_s"]["ref"][1] / k["wall_s"]["new"][1])
 
 
+def test_compare_ref_tree_is_used_as_given(tmp_path):
+    # a copy of the package as the reference checkout (no git needed); it is kept
+    import shutil
+
+    ref = tmp_path / "ref"
+    shutil.copytree(REPO / "h3d_fenicsx", ref / "h3d_fenicsx",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    check = ("python -c \"import h3d_fenicsx, sys; from pathlib import Path; "
+             "p = Path(h3d_fenicsx.__file__).resolve(); "
+             "sys.exit(0 if p.is_relative_to(Path.cwd().resolve()) else 5)\"")
+    res = _run_compare("--ref-tree", str(ref), "--what", "command", "--command", check,
+                       "--runs", "1", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["ref"] == str(ref.resolve())
+    bytes_ = out["keys"]["state_bytes_per_point"]
+    assert bytes_["ref"] == bytes_["new"] and bytes_["ratio"] == 1.0
+    assert (ref / "h3d_fenicsx" / "__init__.py").is_file()
+
+
 @pytest.mark.parametrize("args, text", [
     (["--runs", "0"], "'0' is not allowed: it must be an integer >= 1"),
     (["--runs", "two"], "'two' is not allowed: it must be an integer >= 1"),
     (["--warmup", "-1"], "'-1' is not allowed: it must be an integer >= 0"),
     (["--what", "command"], "--what command needs --command"),
     (["--ref", "no-such-commit"], "--ref 'no-such-commit' is not allowed"),
+    (["--ref-tree", "/no/such/tree"], "--ref-tree '/no/such/tree' is not allowed"),
+    (["--what", "command", "--command", "no-such-program-h3d", "--runs", "1"],
+     "could not start"),
     (["--what", "command", "--command", "python -c 'import sys; sys.exit(3)'", "--runs", "1"],
      "failed (exit 3)"),
 ])
