@@ -14,18 +14,21 @@ its runs) and one thread (``NUMBA_NUM_THREADS``, ``OMP_NUM_THREADS``, BLAS: 1):
   only), with the arguments after ``--`` (e.g. ``-- --points 64 --repeat 5``, law
   options). Its keys are rates (M per second and core), the floors and the floor ratios,
   the state's size; the ratio is new over ref.
-* ``--what command --command "..."``: any command, whose wall time (key ``wall_s``) is
-  measured, run in that version's tree (``cwd``) so that ``demos/...`` is that version's
-  demo; e.g. ``--command "mpirun -n 2 python demos/triaxial.py --output /tmp/x-{version}"``.
-  A word ``python`` is this interpreter; ``{version}`` becomes ``ref`` or ``new``. The
-  first run of each version includes the JIT compilation into its fresh cache unless
-  ``--warmup 1`` (untimed runs first). For a time the ratio is ref over new (the speed-up).
+* ``--what command --command "..."``: any command, whose wall time (key ``wall_s``) and
+  CPU time (``cpu_s``, all its processes: every rank) are measured, run in that
+  version's tree (``cwd``) so that ``demos/...`` is that version's demo; e.g.
+  ``--command "mpirun -n 2 python demos/triaxial.py --output /tmp/x-{version}"``. A word
+  ``python`` is this interpreter; ``{version}`` becomes ``ref`` or ``new``. The first run
+  of each version includes the JIT compilation into its fresh cache unless ``--warmup 1``
+  (untimed runs first). For a time the ratio is ref over new (the speed-up).
 
 Both versions also report the state's bytes per point and buffer, ``8 state_size`` of
 ``H3DMaterial`` with the default parameters (key ``state_bytes_per_point``, new over
-ref; the buffers the FE operator holds are not counted). ``--json`` prints one JSON
-line: ``{"ref": ..., "what": ..., "runs": ..., "keys": {key: {"ref": [min, median, max],
-"new": [...], "ratio": r, "ratio_is": "new/ref" | "ref/new"}}}``. A run that fails
+ref; the buffers the FE operator holds are not counted). The machine and its load
+average (1 minute, at the start and the end: quiet or not) are printed. ``--json`` prints
+one JSON line: ``{"ref": ..., "what": ..., "runs": ..., "machine": ..., "load_average":
+[start, end], "keys": {key: {"ref": [min, median, max], "new": [...], "ratio": r,
+"ratio_is": "new/ref" | "ref/new"}}}``. A run that fails
 (non-zero exit, no JSON line) stops the comparison with exit status 2 and one line.
 
 Usage: python demos/benchmark_compare.py [--ref COMMIT | --ref-tree DIR] [--runs N]
@@ -38,6 +41,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
+import resource
 import shlex
 import shutil
 import statistics
@@ -190,18 +195,26 @@ def _last_line(text):
     return lines[-1].strip() if lines else "(no output)"
 
 
+def _children_cpu():
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def run_once(cmd, env, cwd, label, what):
-    """One run: ``(stdout, wall seconds)``; a non-zero exit raises :class:`CompareError`."""
-    t0 = time.perf_counter()
+    """One run: ``(stdout, wall seconds, CPU seconds)``; a non-zero exit raises
+    :class:`CompareError`. The CPU time is that of the process and all its descendants
+    (every rank under ``mpirun``), which other jobs on the cores inflate less than the wall
+    time."""
+    c0, t0 = _children_cpu(), time.perf_counter()
     try:
         res = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
     except OSError as exc:  # e.g. the command's program is not on PATH
         raise CompareError(f"{what} of {label} could not start: {exc}") from None
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if res.returncode != 0:
         raise CompareError(f"{what} of {label} failed (exit {res.returncode}): "
                            f"{_last_line(res.stderr or res.stdout)}")
-    return res.stdout, wall
+    return res.stdout, wall, cpu
 
 
 def parse_json_line(stdout, label):
@@ -228,7 +241,7 @@ def compare(args, extra, trees, caches, say=print):
     runs = {v: [] for v in trees}
     probes = {}
     for v in trees:
-        out, _ = run_once([sys.executable, "-c", PROBE], envs[v], trees[v], v, "the probe")
+        out, _, _ = run_once([sys.executable, "-c", PROBE], envs[v], trees[v], v, "the probe")
         probe = json.loads(_last_line(out))
         # the package must come from the version's own tree, not from an installed copy
         if not Path(probe["file"]).resolve().is_relative_to(Path(trees[v]).resolve()):
@@ -240,13 +253,28 @@ def compare(args, extra, trees, caches, say=print):
             run_once(_cmd(args, extra, v), envs[v], trees[v], v, "the warm-up run")
     for i in range(args.runs):
         for v in trees:
-            out, wall = run_once(_cmd(args, extra, v), envs[v], trees[v], v, f"run {i + 1}")
-            values = parse_json_line(out, v) if args.what == "kernel" else {"wall_s": wall}
+            out, wall, cpu = run_once(_cmd(args, extra, v), envs[v], trees[v], v,
+                                      f"run {i + 1}")
+            values = (parse_json_line(out, v) if args.what == "kernel"
+                      else {"wall_s": wall, "cpu_s": cpu})
             values["state_bytes_per_point"] = probes[v]["state_bytes_per_point"]
             runs[v].append(numeric(values))
             say(f"  run {i + 1} {v}: " + ", ".join(
                 f"{k} {x:.6g}" for k, x in runs[v][-1].items()), flush=True)
     return runs["ref"], runs["new"]
+
+
+def machine():
+    """The CPU's model name and the number of cores (Linux; the platform's name otherwise)."""
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores"
 
 
 def _cmd(args, extra, version):
@@ -300,6 +328,8 @@ def main(argv=None):
         except CompareError:
             head, dirty = "?", ""
         say(f"ref: {where}; new: the working tree {ROOT} at {head}{dirty}")
+        load0 = os.getloadavg()[0]
+        say(f"machine: {machine()}; load average {load0:.2f} at the start")
         say(f"what: {args.what}; {args.runs} runs each, alternating, one thread"
             + (f"; {args.warmup} warm-up runs each" if args.warmup else ""), flush=True)
         ref_runs, new_runs = compare(args, extra, trees, caches, say)
@@ -313,12 +343,16 @@ def main(argv=None):
             subprocess.run(["git", "worktree", "prune"], cwd=ROOT, capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
     summary = summarise(ref_runs, new_runs)
+    load1 = os.getloadavg()[0]
     if args.json:
         ref = args.ref if args.ref_tree is None else str(ref_tree)
         print(json.dumps({"ref": ref, "commit": commit, "what": args.what, "runs": args.runs,
+                          "machine": machine(), "load_average": [load0, load1],
                           "keys": summary}))
     else:
         print("\n" + format_table(summary))
+        print(f"load average {load0:.2f} at the start, {load1:.2f} at the end (1 minute; "
+              f"{os.cpu_count()} cores)")
     return 0
 
 

@@ -230,13 +230,19 @@ def test_compare_command_mode_runs_each_version_in_its_tree():
     assert k["wall_s"]["ratio"] == pytest.approx(k["wall_s"]["ref"][1] / k["wall_s"]["new"][1])
 
 
-def test_compare_ref_tree_is_used_as_given(tmp_path):
-    # a copy of the package as the reference checkout (no git needed); it is kept
+@pytest.fixture(scope="module")
+def ref_copy(tmp_path_factory):
+    """A copy of the package as a reference checkout (no git needed)."""
     import shutil
 
-    ref = tmp_path / "ref"
+    ref = tmp_path_factory.mktemp("compare") / "ref"
     shutil.copytree(REPO / "h3d_fenicsx", ref / "h3d_fenicsx",
                     ignore=shutil.ignore_patterns("__pycache__"))
+    return ref
+
+
+def test_compare_ref_tree_is_used_as_given(ref_copy):
+    ref = ref_copy  # kept after the run: it is not the comparison's to remove
     check = ("python -c \"import h3d_fenicsx, sys; from pathlib import Path; "
              "p = Path(h3d_fenicsx.__file__).resolve(); "
              "sys.exit(0 if p.is_relative_to(Path.cwd().resolve()) else 5)\"")
@@ -248,6 +254,22 @@ def test_compare_ref_tree_is_used_as_given(tmp_path):
     bytes_ = out["keys"]["state_bytes_per_point"]
     assert bytes_["ref"] == bytes_["new"] and bytes_["ratio"] == 1.0
     assert (ref / "h3d_fenicsx" / "__init__.py").is_file()
+
+
+def test_compare_command_wall_and_cpu_times(ref_copy):
+    # 0.4 s asleep, then 0.3 s of CPU: the wall time holds both, the CPU time (the
+    # command's process) the busy part and the interpreter's start only
+    cmd = ("python -c \"import time; time.sleep(0.4); t = time.process_time(); "
+           "exec('while time.process_time() - t < 0.3: pass')\"")
+    res = _run_compare("--ref-tree", str(ref_copy), "--what", "command", "--command", cmd,
+                       "--runs", "1", "--json")
+    assert res.returncode == 0, res.stderr
+    k = json.loads(res.stdout.strip().splitlines()[-1])["keys"]
+    for v in ("ref", "new"):
+        wall, cpu = k["wall_s"][v][1], k["cpu_s"][v][1]
+        assert wall >= 0.7
+        assert 0.3 <= cpu <= wall - 0.35
+    assert k["cpu_s"]["ratio_is"] == "ref/new"
 
 
 @pytest.mark.parametrize("args, text", [
