@@ -36,7 +36,7 @@ The script uses the package's public interface only (``H3DMaterial``, ``update``
 ``meso_state``, ``quantities``, ``stress_of``, ``state_size``, ``commit_renewal``, the
 point drivers), so that it times other versions of the package too (``PYTHONPATH`` set
 to their tree; ``demos/benchmark_compare.py`` does so). The NumPy reference knows
-the state layout ``h3d-v2`` only (12 doubles per meso-structure): with another layout
+the state layouts ``h3d-v2`` and ``h3d-v3`` only: with another layout
 (``H3DMaterial.state_layout``) that part is skipped with a note and its key is null.
 
 With ``--renewal turnover`` the states are those of that law, and the renewal
@@ -74,7 +74,7 @@ P0 = 200e3
 EPS_A = 0.03
 D_EPS = 1e-4
 #: The layout the NumPy reference knows (``state_layout`` starts with it).
-NUMPY_LAYOUT = "h3d-v2"
+NUMPY_LAYOUTS = ("h3d-v2", "h3d-v3")
 #: Divisions and square roots per update of today's algorithm (fixed counts).
 FLOOR_COUNTS = {"elastic": (14, 2), "sliding": (44, 8)}
 #: The floor is compiled like the kernel: no fastmath (no reciprocal instead of a
@@ -172,7 +172,7 @@ def _drivers():
 
 def has_numpy_layout(mat):
     """Whether the state is the layout the NumPy reference reads."""
-    return str(getattr(mat, "state_layout", "")).startswith(NUMPY_LAYOUT)
+    return str(getattr(mat, "state_layout", "")).startswith(NUMPY_LAYOUTS)
 
 
 def make_states(mat):
@@ -240,15 +240,20 @@ def time_renewal(mat, state, de, n, repeat):
 
 def time_numpy(mat, state, de, n, repeat):
     """M active updates / s / core of the NumPy reference, one point at a time
-    (layout ``h3d-v2`` only: the caller checks :func:`has_numpy_layout`)."""
-    from h3d_fenicsx.law import kernel as _k
+    (layouts ``h3d-v2`` and ``h3d-v3``: the caller checks :func:`has_numpy_layout`)."""
     from h3d_fenicsx.law.kernel_numpy import numpy_update
 
     p, o = mat.params, mat.orientations
     args = (o.mandel_rotations(), o.weights, p.kn, p.kt, p.tan_phi_g, 2 * p.r_g)
     # the reference reads the meso-structures only (with the renewal, the isotropic
     # state still has the set's weights)
-    s = np.ascontiguousarray(state[0, :_k.NX + _k.NF * o.size])
+    if mat.state_layout.startswith("h3d-v2"):
+        from h3d_fenicsx.law import kernel as _k
+        m = _k.NX + _k.NF * o.size
+    else:
+        from h3d_fenicsx.law import layout
+        m = layout.state_size(o.size, False)
+    s = np.ascontiguousarray(state[0, :m])
     numpy_update(de, s, *args)
 
     def run():
@@ -328,7 +333,7 @@ def main(argv=None):
                 say(f"  numpy stress  : {rate:7.2f} M active updates/s/core")
             else:
                 rate = None
-                say(f"  numpy stress  : skipped (the reference reads layout {NUMPY_LAYOUT!r} "
+                say(f"  numpy stress  : skipped (the reference reads the layouts {NUMPY_LAYOUTS} "
                     "only)")
             result["numpy_stress"] = rate
         if label == "sliding" and mat.renews:

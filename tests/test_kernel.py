@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from h3d_fenicsx.law import layout as K
-from h3d_fenicsx.law.hexagon import hex_step
 from h3d_fenicsx.law.h3d import H3DMaterial
+from h3d_fenicsx.law.hexagon import hex_step
 from h3d_fenicsx.law.kernel_numpy import numpy_update
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.law.orientations import orientation_set

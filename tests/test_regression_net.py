@@ -5,7 +5,8 @@
 one-orientation set each and a few hundred with small sets, in isotropic, elastic,
 sliding and mixed starting states, with and without the renewal block, many of them
 built within 1e-9 of a threshold (a contact opening, in units of 2 r_g; the Coulomb
-cone, in units of tan(phi_g) N; buckling, in rad of the hexagon's opening angle).
+cone, in units of tan(phi_g) N; buckling, in rad of the hexagon's opening angle), but
+not closer than 1e-10 (closer, a change of the round-off alone flips the regime).
 Each point is rebuilt through the public interface only (``netlib.py``), so the
 net survives a new state layout, and rerun with the current code. Checked:
 
@@ -13,11 +14,18 @@ net survives a new state layout, and rerun with the current code. Checked:
   state and after its commit, the pending events) agree in at least 99.9 % of the
   points, and every disagreement lies within the threshold band its point was built
   in (|distance| <= 1e-9 in the band's unit);
-* where they agree: |d sigma| <= 1e-9 p (p the mean stress; the stress with and
-  without the tangent, and after the commit), the tangent within 1e-8 of its norm
+* where they agree: |d sigma| <= 1e-9 p + 10 sigma_N (p the mean stress at the start or
+  the end of the step, whichever is larger; the stress with and without the tangent,
+  and after the commit). The floor sigma_N = kn BALANCE_TOL (2 r_g)^2 / V0 is the
+  stress of one contact force at the Newton tolerance of the balance row (9c): neither
+  kernel resolves a state finer than that (a step that opens most contacts ends near
+  zero stress; measured differences there are up to 8 sigma_N); the tangent within 1e-8 of its norm
   (Frobenius), and the new state read through ``meso_state`` (lengths within
-  1e-12 2 r_g, angles within 1e-9 rad, tangential forces within 1e-9 of the point's
-  largest) and its void ratio (1e-12).
+  1e-12 2 r_g, angles of the living hexagons within 1e-9 rad, tangential forces within
+  1e-9 of the point's largest contact force, plus 10 times the force kn BALANCE_TOL
+  2 r_g of the Newton floor) and its void ratio (1e-12). The angle of a buckled
+  hexagon is not a state variable (its contacts are gone): d58a5cb kept the one it
+  buckled at, the packed layout reads it from the branch vector (eq. 8).
 
 It is a regression net, not a proof of correctness: it tells a round-off change of
 the kernel from a real one, measured against what d58a5cb computed, right or wrong;
@@ -44,18 +52,24 @@ REGRESSION = Path(__file__).resolve().parent / "regression"
 sys.path.insert(0, str(REGRESSION))
 import netlib as nl  # noqa: E402
 
+from h3d_fenicsx.law.hexagon import BALANCE_TOL  # noqa: E402
+
 DATA = REGRESSION / "data" / "net.npz"
 #: Where the flags agree: stress within this times p, tangent within this of its norm.
 STRESS_TOL, TANGENT_TOL = 1e-9, 1e-8
 #: The new state where the flags agree: lengths (of 2 r_g), angles (rad), tangential
 #: forces (of the point's largest), void ratio (absolute).
 LENGTH_TOL, ANGLE_TOL, FORCE_TOL, VOID_TOL = 1e-12, 1e-9, 1e-9, 1e-12
+#: The stress floor in units of sigma_N (module doc; measured up to 8 sigma_N, at a
+#: meso-structure flagged at the opening and sliding on both hexagons).
+NEWTON_FLOOR = 10.0
 #: The share of points whose flags must agree.
 MIN_AGREEMENT = 0.999
 FAST_STRIDE = 8
 
 pytestmark = pytest.mark.serial
 LENGTHS = [nl.MESO_FLOATS.index(k) for k in ("l1", "l2", "l3", "d1", "d3")]
+DISTANCES = [nl.MESO_FLOATS.index(k) for k in ("d1", "d3")]
 ANGLES = [nl.MESO_FLOATS.index(k) for k in ("alpha_a", "alpha_b")]
 FORCES = [nl.MESO_FLOATS.index(k) for k in ("t1", "t3")]
 
@@ -96,7 +110,11 @@ def rerun(table, group: nl.Group, rows: np.ndarray) -> dict[str, np.ndarray]:
 def _run(mat, d, sel) -> dict[str, np.ndarray]:
     state0 = nl.start_state(mat, d["e_iso"][sel], d["shear"][sel], d["has_shear"][sel],
                             d["commit_shear"][sel])
-    return nl.run(mat, state0, d["deps"][sel])
+    out = nl.run(mat, state0, d["deps"][sel])
+    out["start_pressure"] = nl.mean_pressure(mat.stress_of(state0))
+    p = mat.params
+    out["sigma_n"] = np.full(len(sel), p.kn * BALANCE_TOL * (2.0 * p.r_g) ** 2 / p.meso_volume0)
+    return out
 
 
 @dataclass
@@ -127,12 +145,16 @@ def compare(table, group: nl.Group, rows: np.ndarray, new: dict[str, np.ndarray]
     disagree = np.flatnonzero(~agree)
     in_band = (d["band"] > 0) & (np.abs(d["distance"]) <= nl.BAND_WIDTH)
     outside = np.flatnonzero(~agree & ~in_band)
-    p = np.maximum(nl.mean_pressure(d["stress"]), nl.mean_pressure(d["committed_stress"]))
+    # the scale of the stress: the mean pressure at the start or the end of the step,
+    # whichever is larger (a step that opens most contacts ends near zero stress, and its
+    # round-off is that of the forces it started from)
+    p = np.maximum.reduce([nl.mean_pressure(d["stress"]), nl.mean_pressure(d["committed_stress"]),
+                           new["start_pressure"]])
     fail = {}
     for key in ("stress", "stress_no_tangent", "committed_stress"):
         ref = d["stress"] if key == "stress_no_tangent" else d[key]
         err = np.linalg.norm(new[key] - ref, axis=1)
-        fail[key] = np.flatnonzero(agree & ~(err <= STRESS_TOL * p))
+        fail[key] = np.flatnonzero(agree & ~(err <= STRESS_TOL * p + NEWTON_FLOOR * new["sigma_n"]))
     dt = np.linalg.norm((new["tangent"] - d["tangent"]).reshape(-1, 36), axis=1)
     norm = np.linalg.norm(d["tangent"].reshape(-1, 36), axis=1)
     # floor: a buckled point's tangent is zero (1e-12 of kn / r_g is far below round-off
@@ -144,10 +166,21 @@ def compare(table, group: nl.Group, rows: np.ndarray, new: dict[str, np.ndarray]
     if "meso" in d:
         two_r = 2.0 * table["r_g"][d["param"]]
         diff = np.abs(new["meso"] - d["meso"])
-        force = np.abs(d["meso"][..., FORCES]).max(axis=(1, 2))
+        # the force scale: the point's largest contact force, tangential or normal
+        # (a nearly isotropic state has tangential forces at round-off of the normal ones)
+        kn = table["kn"][d["param"]][:, None, None]
+        normal = kn * np.abs(two_r[:, None, None] - d["meso"][..., DISTANCES])
+        force = np.maximum(np.abs(d["meso"][..., FORCES]).max(axis=(1, 2)),
+                           normal.max(axis=(1, 2)))
+        # and the force of the Newton floor, kn BALANCE_TOL 2 r_g (an unloaded state)
+        newton = NEWTON_FLOOR * table["kn"][d["param"]] * BALANCE_TOL * two_r
+        buckled = np.stack([(d["flags"] & (1 << nl.FLAG_BITS.index(f"buckled_{h}"))) != 0
+                            for h in "ab"], axis=-1)  # [n, K, 2], the angles' order
+        angle_ok = (diff[..., ANGLES] <= math.degrees(ANGLE_TOL)) | buckled
         ok = (np.all(diff[..., LENGTHS] <= LENGTH_TOL * two_r[:, None, None], axis=(1, 2))
-              & np.all(diff[..., ANGLES] <= math.degrees(ANGLE_TOL), axis=(1, 2))
-              & np.all(diff[..., FORCES] <= FORCE_TOL * force[:, None, None], axis=(1, 2)))
+              & np.all(angle_ok, axis=(1, 2))
+              & np.all(diff[..., FORCES] <= (FORCE_TOL * force + newton)[:, None, None],
+                       axis=(1, 2)))
         fail["meso_state"] = np.flatnonzero(agree & ~ok)
     return Verdict(len(rows), disagree, outside, fail)
 
@@ -200,7 +233,8 @@ def test_net_whole():
 
 
 def test_checker_catches_a_real_change():
-    """The checker itself: stored stresses of a few points moved by 1e-8 p, a tangent
+    """The checker itself: stored stresses of a few points moved by 1e-8 p (and twice
+    the floor sigma_N), a tangent
     by 1e-7 of its norm and the flags of a point built far from any threshold are each
     reported, while a flag change of a point inside its band is let through."""
     table, groups = load()
@@ -212,7 +246,8 @@ def test_checker_catches_a_real_change():
     stored = {k: v.copy() for k, v in d.items()}
     picks = np.arange(3, 3 + 5 * 7, 7)  # positions in rows
     p = nl.mean_pressure(d["stress"][rows[picks]])
-    stored["stress"][rows[picks], 0] += 1e-8 * p
+    floor = NEWTON_FLOOR * new["sigma_n"][picks]
+    stored["stress"][rows[picks], 0] += 1e-8 * p + 2.0 * floor
     stored["tangent"][rows[picks[:2]]] *= 1.0 + 1e-7
     v = compare(table, nl.Group(g.name, g.set_name, stored), rows, new)
     assert set(v.failures["stress"]) == set(picks)
@@ -222,12 +257,12 @@ def test_checker_catches_a_real_change():
     assert all(idx.size == 0 for k, idx in v.failures.items()
                if k not in ("stress", "stress_no_tangent", "tangent"))
     # half the tolerance is let through
-    stored["stress"][rows[picks], 0] = d["stress"][rows[picks], 0] + 0.5e-9 * p
+    stored["stress"][rows[picks], 0] = d["stress"][rows[picks], 0] + 0.5e-9 * p + 0.5 * floor
     assert not compare(table, nl.Group(g.name, g.set_name, stored), rows, new).failures[
         "stress"].size
 
     far = int(np.flatnonzero(d["band"][rows] == 0)[0])
-    near = np.flatnonzero((d["band"][rows] > 0) & (np.abs(d["distance"][rows]) < 1e-10))
+    near = np.flatnonzero((d["band"][rows] > 0) & (np.abs(d["distance"][rows]) < 1e-9))
     flipped = {k: v.copy() for k, v in new.items()}
     flipped["flags"][far, 0] ^= 16
     flipped["flags"][near[0], 0] ^= 4

@@ -17,11 +17,11 @@ import pytest
 from reference import h3d_reference as ref
 
 from h3d_fenicsx.law import layout as K
-from h3d_fenicsx.law.renewal_kernel import alpha_of_void_ratio
 from h3d_fenicsx.law.h3d import H3DMaterial
 from h3d_fenicsx.law.material import mandel_from_tensor, tensor_from_mandel
 from h3d_fenicsx.law.orientations import OrientationSet, orientation_set
 from h3d_fenicsx.law.parameters import H3DParameters
+from h3d_fenicsx.law.renewal_kernel import alpha_of_void_ratio
 from h3d_fenicsx.point.driver import DriverOptions
 from h3d_fenicsx.point.laboratory import isotropic_compression, isotropic_then_drained
 

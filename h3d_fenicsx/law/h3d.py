@@ -189,7 +189,7 @@ class H3DMaterial(Material):
         t = tangent if with_tangent else self._dummy_tangent
         common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, int(nsub),
                   with_tangent, self.event_mode)
-        if p.localisation == "normal" and nsub == 1 and not self._general_kernel:
+        if self._lanes:
             kernel = (_lanes.update_kernel_lanes_threads if self.threads
                       else _lanes.update_kernel_lanes)
             kernel(deps, state0, stress, t, state1, self._rot3, self._w, p.kn, p.kt,
@@ -204,6 +204,13 @@ class H3DMaterial(Material):
             stress[:] = stress @ self._axi.T
             if with_tangent:
                 tangent[:] = np.einsum("ij,njk->nik", self._axi, tangent)
+
+    @property
+    def _lanes(self) -> bool:
+        """Whether the vectorised kernel runs the update (normal projection, one
+        sub-step), or the scalar one (literal localisation, sub-steps, tests)."""
+        return (self.params.localisation == "normal" and self.n_substeps == 1
+                and not self._general_kernel)
 
     def _check_axisymmetric(self, deps: np.ndarray) -> None:
         scale = np.abs(deps).max(axis=1)
@@ -221,8 +228,12 @@ class H3DMaterial(Material):
         if state.ndim != 2 or state.shape[1] != self.state_size:
             raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
         out = np.empty((state.shape[0], 6))
-        _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out,
-                         self._wofs)
+        if self._lanes:  # summed as the update sums it
+            _lanes.stress_kernel_lanes(state, self._rot3, self._w, self.params.kn,
+                                       self._two_r, out, self._wofs)
+        else:
+            _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out,
+                             self._wofs)
         return out if self._axi is None else out @ self._axi.T
 
     def meso_state(self, state: np.ndarray) -> dict[str, np.ndarray]:

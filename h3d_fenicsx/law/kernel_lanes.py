@@ -58,6 +58,7 @@ from h3d_fenicsx.law.layout import (
     SLIDE_B,
     T1,
     T3,
+    V0,
 )
 
 #: Meso-structures per chunk (lanes). The scratch of a chunk (about 100 KiB) stays in L2.
@@ -224,9 +225,7 @@ def _outputs_pass(hb, nh, kn, two_r, open_tol):
     """Opening check (no fused multiply-adds: the overlaps are those of the scalar rule,
     to the bit) and meso-stress (17)."""
     for h in range(nh):
-        l1 = hb[H_L1 * _CH + h]
-        l2 = hb[H_L2 * _CH + h]
-        l1n = l1 + hb[H_DL1 * _CH + h]
+        l1n = hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]
         x = hb[H_X * _CH + h]
         sn = hb[H_SN * _CH + h]
         cn = hb[H_CN * _CH + h]
@@ -509,3 +508,50 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
 update_kernel_lanes = numba.njit(**_JIT)(_named(_update_lanes, "update_kernel_lanes"))
 update_kernel_lanes_threads = numba.njit(parallel=True, **_JIT)(
     _named(_update_lanes, "update_kernel_lanes_threads"))
+
+
+@numba.njit(**_JIT)
+def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs):
+    """Stress (Mandel, tension positive) carried by ``state``, eqs. (17), (16), summed
+    as :func:`update_kernel_lanes` sums it: the stress of a step's end state is the
+    stress that step returned, to the bit (the angles from eq. 8 as the step formed
+    them, the same chunks, the same partial sums)."""
+    n = state.shape[0]
+    nk = weights.shape[0]
+    sb = state.view(np.uint8)
+    so = _sofs(nk)
+    hb = np.zeros(_NH * _CH)
+    mb = np.zeros(_NM * CHUNK)
+    idx = np.zeros(CHUNK, dtype=np.int64)
+    alive = np.zeros(_CH, dtype=np.bool_)
+    tan = np.zeros((6, 6))
+    for p in range(n):
+        sig = np.zeros(6)
+        m = 0
+        for k in range(nk):
+            if (sb[p, so + k] & BUCKLED) != BUCKLED:
+                idx[m] = k
+                _gather(state, sb, p, so, k, m, hb, mb, alive, rot3)
+                m += 1
+            if m == CHUNK or (k == nk - 1 and m > 0):
+                for h in range(CHUNK + m):
+                    x = hb[H_D1 * _CH + h]
+                    sn = 0.5 * hb[H_L2 * _CH + h] * (1.0 / x)  # as _eval_pass forms it
+                    hb[H_X * _CH + h] = x
+                    hb[H_SN * _CH + h] = sn
+                    hb[H_CN * _CH + h] = math.sqrt(max(1.0 - sn * sn, 1e-300))
+                    hb[H_TN * _CH + h] = hb[H_T1 * _CH + h]
+                    hb[H_DL1 * _CH + h] = 0.0
+                    hb[H_BAD * _CH + h] = 0.0
+                _outputs_pass(hb, CHUNK + m, kn, two_r, 0.0)
+                for i in range(m):
+                    k = idx[i]
+                    wk = weights[k] if wofs == 0 else state[p, wofs + k]
+                    mb[M_WA * CHUNK + i] = wk if alive[i] else 0.0
+                    mb[M_WB * CHUNK + i] = wk if alive[CHUNK + i] else 0.0
+                _weighted_pass(hb, mb, m, False)
+                _sums(mb, m, sig, tan, False)
+                m = 0
+        inv_vm = math.exp(state[p, 0]) / state[p, V0]
+        for j in range(6):
+            stress[p, j] = to_meso_sign(sig[j] * inv_vm)

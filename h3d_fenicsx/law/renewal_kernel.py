@@ -154,8 +154,9 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
             # two admissible hexagons may cross it by a hair)
             l2 = min(l2, 1.999998 * d1)
             l3 = min(l3, 1.999998 * d3)
-            store(state, sbv, p, k, nk, so, l1, l2, l3, d1, (1.0 - f) * state[p, NX + NFIELDS * k + T1],
-                  d3, (1.0 - f) * state[p, NX + NFIELDS * k + T3], st)
+            b = NX + NFIELDS * k
+            store(state, sbv, p, k, nk, so, l1, l2, l3, d1, (1.0 - f) * state[p, b + T1],
+                  d3, (1.0 - f) * state[p, b + T3], st)
             state[p, wofs + k] = wk + dw
     return total
 

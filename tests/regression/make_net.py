@@ -36,8 +36,13 @@ A meso-structure is lost when one of its contacts opens (H3D-NOTES §4), so the 
 two bands are built on the same kind of event, measured in the two units of the
 issue; in practice it is contact 2 or 4 (along n) in 97 % of them, contact 1 or 3 in
 3 %, and the geometric limit (the hexagon flattens) twice. The point is then placed at
-a target distance, 70 % within the band (1e-15 ... 5e-10), 30 % just outside it
-(2e-9 ... 1e-7), on either side.
+a target distance, 70 % within the band (1e-10 ... 5e-10), 30 % just outside it
+(2e-9 ... 1e-7), on either side. Not closer than 1e-10: there a change of the
+round-off alone flips the regime (the elastic trial force is T1 + kt d1 sin(alpha' -
+alpha), the rotation of a step as a difference of nearly equal products; for a small
+step from an isotropic state its round-off reaches 2e-11 of the cone, measured with the
+rewritten kernel against d58a5cb), so such a point cannot tell a round-off change from
+a real one.
 """
 
 from __future__ import annotations
@@ -57,6 +62,8 @@ from h3d_fenicsx.law import kernel as _k  # noqa: E402
 from h3d_fenicsx.law.parameters import H3DParameters, default_parameters  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "data" / "net.npz"
+#: Nearest distance to a threshold of a point inside its band (module doc).
+INSIDE_MIN = 1e-10
 REPO = Path(__file__).resolve().parents[2]
 KARLSRUHE = REPO / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand.toml"
 SEED = 22
@@ -218,8 +225,8 @@ def classify(step: Step, want: str) -> dict | None:
 def place(step: Step, c: dict, rng) -> tuple[float, float] | None:
     """(scale, signed distance) of a point at a random target distance from c's band."""
     inside = rng.random() < 0.7
-    target = 10 ** (rng.uniform(-15.0, math.log10(5e-10)) if inside else rng.uniform(
-        math.log10(2e-9), -7.0))
+    target = 10 ** (rng.uniform(math.log10(INSIDE_MIN), math.log10(5e-10)) if inside
+                    else rng.uniform(math.log10(2e-9), -7.0))
     side = 1.0 if rng.random() < 0.5 else -1.0
     s = c["s_u"] + c["direction"] * side * target / c["slope"]
     dist = c["slope"] * (s - c["s_u"]) * c["direction"]
