@@ -16,7 +16,12 @@ import numpy as np
 from h3d_fenicsx.law.kernel import _JIT, _JIT_INLINE, _sofs, store, to_meso_sign
 from h3d_fenicsx.law.layout import BUCKLED_A, D1, D3, E0, L1, L2, L3, N_REF, NFIELDS, NX, T1, T3
 
-__all__ = ["N_REF", "alpha_of_void_ratio", "renewal_kernel"]
+__all__ = ["ISOTROPIC_ROUND_OFF", "N_REF", "alpha_of_void_ratio", "renewal_kernel"]
+
+#: An increment whose deviator is below this times its mean normal strain is isotropic
+#: (its deviator is round-off): it renews nothing. The material-point driver's isotropic
+#: steps carry up to 3e-12 (the vectorised kernel's sums); a sheared step, 1e-3 and more.
+ISOTROPIC_ROUND_OFF = 1e-10
 
 # Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
 _ALPHA_LO = math.radians(45.0)
@@ -106,7 +111,7 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
         for j in range(6):
             dd += dev[j] * dev[j]
         deq = math.sqrt(2.0 / 3.0 * dd)
-        if not deq > 1e-12 * abs(tr3):
+        if not deq > ISOTROPIC_ROUND_OFF * abs(tr3):
             continue  # no deviator (below it: round-off of an isotropic increment)
         total += 1
         e = (1.0 + state[p, E0]) * math.exp(-state[p, 0]) - 1.0
