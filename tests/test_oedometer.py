@@ -241,7 +241,9 @@ def test_objective_zero_on_the_model_own_curve(kfs_params, tmp_path):
 
     _, _, spec = _oedometer_target(DATA / "OE12.dat")
     run = cal.simulate(spec, kfs_params.to_dict())
-    rows = "\n".join(f"{s / 1e3:.17g}\t{100 * a:.17g}\t{e:.17g}"
+    # the first reading is the unloaded state: zero to round-off of the stress-free
+    # meso-structures (a laboratory file holds no tension)
+    rows = "\n".join(f"{max(s, 0.0) / 1e3:.17g}\t{100 * a:.17g}\t{e:.17g}"
                      for s, a, e in zip(run["sigma_v"], run["eps_a"], run["e"], strict=True))
     own = _write(tmp_path / "own.dat", HEAD + rows + "\n")
     t, tg, spec2 = _oedometer_target(own)
