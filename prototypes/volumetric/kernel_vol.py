@@ -23,6 +23,10 @@ exactly as the package computes it:
   compressive volumetric strain: a fraction <d eps_v>_+ / gam_v of every living
   meso-structure is replaced by fresh ones at the opening angle of the current void
   ratio (eq. 20 read at e) whose contacts carry ``chi_v`` times its own overlaps;
+  ``cap`` is the same with the drive <d eps_v - d eps_q>_+ (compression in excess of
+  the shear: compression-dominated paths only); ``compress_n`` / ``cap_n`` the same
+  with gam_v in units of the network's elastic strain (mean overlap / 2 r_g), so that
+  the relaxation per unit strain scales as the contact stiffness (no limit stress);
 * ``gradual`` (``rho``): a meso-structure's weight in the average (16) is removed
   gradually as its weakest contact unloads: s = S(min(delta_1, delta_2, delta_3,
   delta_4) / (rho delta_bar)), S(x) = 3x^2 - 2x^3 on [0, 1] (delta_bar the mean
@@ -49,9 +53,14 @@ NP = 5
 EV, EA, ER, RA, RR = range(NP)
 BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B, SLIDE_A, SLIDE_B = 1, 2, 4, 8, 16, 32
 #: mechanism parameters, ``mp`` array: Hertz reference overlap / 2 r_g and exponent,
-#: gradual-buckling range rho, compression renewal strain gam_v and load chi_v.
-HZ_REF, HZ_EXP, RHO, GAM_V, CHI_V = range(5)
-N_MP = 5
+#: gradual-buckling range rho, compression renewal strain gam_v and load chi_v, and the
+#: variant bits CAP (1: the compression drive is <d eps_v - d eps_q>_+; 2: gam_v is in
+#: units of the network's elastic strain, mean overlap / 2 r_g; see ``renew``) and the
+#: exponent DEN_M of the free-volume factor ((e - e_45) / (1 - e_45))^m of the drive.
+HZ_REF, HZ_EXP, RHO, GAM_V, CHI_V, CAP, DEN_M = range(7)
+N_MP = 7
+#: Void ratio of eq. (20) at 45 deg, the densest packing of the model.
+E_45 = (-4.0 * 0.5 ** 1.5 - 3.0 + 4.0 * 0.5 ** 0.5 + 6.0) / math.pi - 1.0
 HZ_EPS = 1e-2
 BALANCE_TOL = 1e-14
 BALANCE_MAXIT = 25
@@ -375,8 +384,27 @@ def renew(slots, pt, e0, gamma, chi, two_r, n1sq, w0, mp):
     deq = math.sqrt(2.0 / 3.0 * ((da - tr3) ** 2 + 2.0 * (db - tr3) ** 2))
     gam_v = mp[GAM_V]
     fv = 0.0
-    if gam_v > 0.0 and tr3 > 0.0:
-        fv = min(1.0, 3.0 * tr3 / gam_v)
+    if gam_v > 0.0:
+        # compression drive: <d eps_v>_+, or (CAP) <d eps_v - d eps_q>_+, the compaction
+        # in excess of the shear (active on compression-dominated paths only: isotropic,
+        # oedometric; not in drained shear, where turnover renews already)
+        variant = int(mp[CAP])
+        dv = 3.0 * tr3 - (deq if (variant & 1) else 0.0)
+        if dv > 0.0:
+            if variant & 2:
+                # normalised: gam_v in units of the network's elastic strain, the mean
+                # overlap / 2 r_g (so that the relaxation per unit strain scales as the
+                # stiffness, not as the stress: no limit stress)
+                eel = mean_overlap(slots, two_r) / two_r
+                dv /= gam_v * eel if eel > 0.0 else 1e-300
+            else:
+                dv /= gam_v
+            if mp[DEN_M] != 0.0:
+                # rearrangement needs free volume: the drive grows with e above the
+                # densest packing of the model (eq. 20 at 45 deg)
+                e_now = (1.0 + e0) * math.exp(-pt[EV]) - 1.0
+                dv *= max((e_now - E_45) / (1.0 - E_45), 0.0) ** mp[DEN_M]
+            fv = min(1.0, dv)
     if not deq > 1e-12 * abs(tr3):
         deq = 0.0
         if fv == 0.0:

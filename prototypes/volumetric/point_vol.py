@@ -32,9 +32,23 @@ MECHS = {
     "off": (),
     "hertz": ("hz_ref", "hz_exp"),
     "compress": ("gam_v", "chi_v"),
+    "cap": ("gam_v", "chi_v", "cap"),
+    "compress_n": ("gam_v", "chi_v", "norm"),
+    "rearr": ("gam_v", "den_m", "norm"),
+    "rearr_cap": ("gam_v", "den_m", "norm", "cap"),
+    "hertz+rearr": ("hz_ref", "hz_exp", "gam_v", "den_m", "norm"),
+    "hertz+rearr+gradual": ("hz_ref", "hz_exp", "gam_v", "den_m", "norm", "rho"),
+    "rearr+gradual": ("gam_v", "den_m", "norm", "rho"),
+    "cap_n": ("gam_v", "chi_v", "cap", "norm"),
+    "hertz+compress_n": ("hz_ref", "hz_exp", "gam_v", "chi_v", "norm"),
+    "hertz+cap_n": ("hz_ref", "hz_exp", "gam_v", "chi_v", "cap", "norm"),
+    "hertz+compress_n+gradual": ("hz_ref", "hz_exp", "gam_v", "chi_v", "norm", "rho"),
     "gradual": ("rho",),
     "hertz+compress": ("hz_ref", "hz_exp", "gam_v", "chi_v"),
     "hertz+compress+gradual": ("hz_ref", "hz_exp", "gam_v", "chi_v", "rho"),
+    "hertz+cap": ("hz_ref", "hz_exp", "gam_v", "chi_v", "cap"),
+    "cap+gradual": ("gam_v", "chi_v", "cap", "rho"),
+    "hertz+cap+gradual": ("hz_ref", "hz_exp", "gam_v", "chi_v", "cap", "rho"),
 }
 
 
@@ -53,6 +67,7 @@ class Law:
     rho: float = 0.0
     gam_v: float = 0.0
     chi_v: float = 1.0
+    den_m: float = 0.0
     orientations: str = "axisym:16x16+sym"
     r_g: float = 3.0e-4
 
@@ -89,7 +104,11 @@ class Law:
             mp[kv.RHO] = self.rho
         if "gam_v" in on:
             mp[kv.GAM_V] = self.gam_v
-            mp[kv.CHI_V] = self.chi_v
+            # rearr: newcomers unloaded (chi_v = 0); the second parameter is den_m
+            mp[kv.CHI_V] = self.chi_v if "chi_v" in on else 0.0
+        if "den_m" in on:
+            mp[kv.DEN_M] = self.den_m
+        mp[kv.CAP] = (1.0 if "cap" in on else 0.0) + (2.0 if "norm" in on else 0.0)
         self.mp = mp
         return self
 
