@@ -27,6 +27,9 @@ exactly as the package computes it:
   the shear: compression-dominated paths only); ``compress_n`` / ``cap_n`` the same
   with gam_v in units of the network's elastic strain (mean overlap / 2 r_g), so that
   the relaxation per unit strain scales as the contact stiffness (no limit stress);
+* ``pren`` (``cs_lam``, ``cs_ref``): the renewal angle (eq. 20) read at
+  e + cs_lam ln(delta_bar / (cs_ref 2 r_g)) instead of e (a pressure-dependent
+  critical state line; delta_bar the mean overlap, the network's force level);
 * ``gradual`` (``rho``): a meso-structure's weight in the average (16) is removed
   gradually as its weakest contact unloads: s = S(min(delta_1, delta_2, delta_3,
   delta_4) / (rho delta_bar)), S(x) = 3x^2 - 2x^3 on [0, 1] (delta_bar the mean
@@ -56,9 +59,10 @@ BUCKLED_A, BUCKLED_B, FLAG_A, FLAG_B, SLIDE_A, SLIDE_B = 1, 2, 4, 8, 16, 32
 #: gradual-buckling range rho, compression renewal strain gam_v and load chi_v, and the
 #: variant bits CAP (1: the compression drive is <d eps_v - d eps_q>_+; 2: gam_v is in
 #: units of the network's elastic strain, mean overlap / 2 r_g; see ``renew``) and the
-#: exponent DEN_M of the free-volume factor ((e - e_45) / (1 - e_45))^m of the drive.
-HZ_REF, HZ_EXP, RHO, GAM_V, CHI_V, CAP, DEN_M = range(7)
-N_MP = 7
+#: exponent DEN_M of the free-volume factor ((e - e_45) / (1 - e_45))^m of the drive;
+#: ``pren``: the renewal angle read at e + CS_LAM ln(delta_bar / (CS_REF 2 r_g)).
+HZ_REF, HZ_EXP, RHO, GAM_V, CHI_V, CAP, DEN_M, CS_LAM, CS_REF = range(9)
+N_MP = 9
 #: Void ratio of eq. (20) at 45 deg, the densest packing of the model.
 E_45 = (-4.0 * 0.5 ** 1.5 - 3.0 + 4.0 * 0.5 ** 0.5 + 6.0) / math.pi - 1.0
 HZ_EPS = 1e-2
@@ -412,6 +416,12 @@ def renew(slots, pt, e0, gamma, chi, two_r, n1sq, w0, mp):
     chi_v = mp[CHI_V]
     nk = slots.shape[0]
     e = (1.0 + e0) * math.exp(-pt[EV]) - 1.0
+    if mp[CS_LAM] != 0.0:
+        # pren: newcomers formed at a looser geometry the higher the force level of the
+        # network (delta_bar, the mean overlap: a proxy of p), a pressure-dependent e_c
+        db_now = mean_overlap(slots, two_r)
+        if db_now > 0.0:
+            e += mp[CS_LAM] * math.log(db_now / (mp[CS_REF] * two_r))
     alpha = alpha_of_e(e)
     s_new = math.sin(alpha)
     c_new = math.cos(alpha)

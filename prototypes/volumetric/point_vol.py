@@ -39,6 +39,9 @@ MECHS = {
     "hertz+rearr": ("hz_ref", "hz_exp", "gam_v", "den_m", "norm"),
     "hertz+rearr+gradual": ("hz_ref", "hz_exp", "gam_v", "den_m", "norm", "rho"),
     "rearr+gradual": ("gam_v", "den_m", "norm", "rho"),
+    "pren": ("cs_lam", "cs_ref"),
+    "rearr+pren": ("gam_v", "den_m", "norm", "cs_lam", "cs_ref"),
+    "rearr+pren+gradual": ("gam_v", "den_m", "norm", "cs_lam", "cs_ref", "rho"),
     "cap_n": ("gam_v", "chi_v", "cap", "norm"),
     "hertz+compress_n": ("hz_ref", "hz_exp", "gam_v", "chi_v", "norm"),
     "hertz+cap_n": ("hz_ref", "hz_exp", "gam_v", "chi_v", "cap", "norm"),
@@ -68,6 +71,8 @@ class Law:
     gam_v: float = 0.0
     chi_v: float = 1.0
     den_m: float = 0.0
+    cs_lam: float = 0.0
+    cs_ref: float = 0.0  # <= 0: the mean overlap / 2 r_g at 100 kPa (isotropic, e 0.85)
     orientations: str = "axisym:16x16+sym"
     r_g: float = 3.0e-4
 
@@ -106,11 +111,23 @@ class Law:
             mp[kv.GAM_V] = self.gam_v
             # rearr: newcomers unloaded (chi_v = 0); the second parameter is den_m
             mp[kv.CHI_V] = self.chi_v if "chi_v" in on else 0.0
+        if "cs_lam" in on:
+            mp[kv.CS_LAM] = self.cs_lam
+            mp[kv.CS_REF] = self.cs_ref if self.cs_ref > 0.0 else self._overlap_at(100e3)
         if "den_m" in on:
             mp[kv.DEN_M] = self.den_m
         mp[kv.CAP] = (1.0 if "cap" in on else 0.0) + (2.0 if "norm" in on else 0.0)
         self.mp = mp
         return self
+
+
+    def _overlap_at(self, p):
+        """Mean overlap / 2 r_g after isotropic compression to p (e0 0.85, mechanisms
+        off): the reference of ``pren`` when cs_ref is not given (no shift at 100 kPa)."""
+        off = dataclasses.replace(self, mech="off").build()
+        pt = Point(off, 0.85)
+        isotropic(pt, p)
+        return kv.mean_overlap(pt.slots, off.two_r) / off.two_r
 
 
 class DriverFailure(RuntimeError):
