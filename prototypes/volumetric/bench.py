@@ -28,6 +28,7 @@ MECHS = {
     "rearr": dict(gam_v=3.5, den_m=0.667),
     "pren": dict(cs_lam=0.02),
     "gradual": dict(rho=0.3),
+    "rearr+gradual": dict(gam_v=3.5, den_m=0.667, rho=0.3),
     "rearr+pren+gradual": dict(gam_v=3.5, den_m=0.667, cs_lam=0.02, rho=0.3),
 }
 

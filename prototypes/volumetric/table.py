@@ -25,11 +25,15 @@ sys.path.insert(0, str(HERE))
 from measure import (RESULTS, make_law, measure_csl, measure_drop, measure_lab,  # noqa: E402
                      measure_oed, oed_tests, tmd_tests)
 
-TAGS = ("off", "hertz", "rearr", "pren", "pren_s", "gradual", "gradual_s", "candidate")
-MECH_OF = {"candidate": "rearr+pren+gradual", "pren_s": "pren", "gradual_s": "gradual"}
-#: Not fitted: the shipped file plus the mechanism's own parameter (for the mechanisms that
-#: do not act on the oedometer, whose joint fit trades the triaxial tests away for it).
-FIXED = {"pren_s": {"cs_lam": 0.02}, "gradual_s": {"rho": 0.3}}
+TAGS = ("off", "hertz", "rearr", "pren", "pren_s", "gradual", "gradual_s", "candidate",
+        "ship")
+MECH_OF = {"candidate": "rearr+pren+gradual", "pren_s": "pren", "gradual_s": "gradual",
+           "ship": "rearr+gradual"}
+#: Not fitted: a fitted set (None: the shipped file) plus the mechanism's own parameter
+#: (for the mechanisms that do not act on the oedometer, whose joint fit trades the
+#: triaxial tests away for it), and the recommendation: rearr's fit with rho = 0.3.
+FIXED = {"pren_s": (None, {"cs_lam": 0.02}), "gradual_s": (None, {"rho": 0.3}),
+         "ship": ("rearr", {"rho": 0.3})}
 FINE = "axisym:32x32+sym"
 FIT_KEYS = ("kn_over_r_g", "kt_over_kn", "phi_g", "gamma_t", "hz_ref", "hz_exp", "gam_v",
             "den_m", "cs_lam", "rho", "chi_v")
@@ -39,7 +43,8 @@ def law_kw(tag):
     if tag == "off":
         return {}
     if tag in FIXED:
-        return dict(FIXED[tag])
+        base, extra = FIXED[tag]
+        return dict(law_kw(base) if base else {}, **extra)
     return json.loads((RESULTS / f"fit_{tag}.json").read_text())["best"]["kw"]
 
 
@@ -55,6 +60,15 @@ def run(tag, oed, tmd):
     return dict(tag=tag, mech=mech, kw=kw, oed=o, csl=c, lab=lab, d16=d16, d32=d32)
 
 
+def _e_range(run, lo=0.30, hi=0.40):
+    """Range of e over lo-hi axial strain (NaN if the run stopped before hi)."""
+    ea = run["eps_a"]
+    if ea.size == 0 or ea[-1] < hi - 1e-9:
+        return math.nan
+    sel = (ea >= lo - 1e-9) & (ea <= hi + 1e-9)
+    return float(np.ptp(run["e"][sel]))
+
+
 def summary(r):
     o, c, lab = r["oed"], r["csl"], r["lab"]
     ratio = [x["de_ratio"] for x in o]
@@ -67,6 +81,7 @@ def summary(r):
         rec_ok=all(abs(x) <= 0.1 for x in drec),
         csl_dec=c["dec"], csl_ok=c["dec"] >= 0.025,
         csl_failed=sum(not x["ok"] for x in c["rows"]),
+        e_range_30_40=max(_e_range(x["run"]) for x in c["rows"] if x["e0"] >= 0.8),
         drop_loose_16=r["d16"][0]["drop"], drop_max_16=max(x["drop"] for x in r["d16"]),
         drop_loose_32=r["d32"][0]["drop"], drop_max_32=max(x["drop"] for x in r["d32"]),
         drop_ok=max(x["drop"] for x in r["d32"]) <= 3.0,
@@ -89,7 +104,7 @@ def write_table(rows):
         return "yes" if b else "**no**"
     lines = ["| mechanism | de model/lab OE1/4/8/12 (0.8-1.2) | recovered OE1/4/8/12 (lab 0.15/0.22/0.34/0.40, +-0.1) "
              "| e_c(100)-e_c(400) (>= 0.025) | max q drop / 1e-3, % (<= 3): 0.95/200 kPa, max of 3, 32x32 [16x16] "
-             "| lab q / eps_v, % (<= 7 / 0.6) |", "|---|---|---|---|---|---|"]
+             "| lab q / eps_v, % (<= 7 / 0.6) | range of e 30-40 %, e0 0.95 (<= 0.01) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['mechanism']} | {r['de_ratio']} ({ok(r['de_ok'])}) | {r['rec']} ({ok(r['rec_ok'])}) "
@@ -97,7 +112,8 @@ def write_table(rows):
             + (f", {r['csl_failed']} runs failed" if r["csl_failed"] else "") + ") "
             f"| {r['drop_loose_32']:.2f}, {r['drop_max_32']:.2f} [{r['drop_loose_16']:.1f}, "
             f"{r['drop_max_16']:.1f}] ({ok(r['drop_ok'])}) "
-            f"| {r['lab_q']:.2f} / {r['lab_ev']:.3f} ({ok(r['lab_ok'])}) |")
+            f"| {r['lab_q']:.2f} / {r['lab_ev']:.3f} ({ok(r['lab_ok'])}) "
+            f"| {r['e_range_30_40']:.4f} |")
     lines += ["", "| mechanism | fitted parameters |", "|---|---|"]
     lines += [f"| {r['mechanism']} | {r['params'] or 'the shipped file'} |" for r in rows]
     (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
@@ -111,7 +127,7 @@ def plots(runs, oed, tmd):
     import matplotlib.pyplot as plt
 
     # e - ln sigma_v
-    fig, axes = plt.subplots(2, 4, figsize=(20, 9), squeeze=False)
+    fig, axes = plt.subplots(3, 3, figsize=(17, 13), squeeze=False)
     for ax, r in zip(axes.flat, runs, strict=False):
         for i, o in enumerate(r["oed"]):
             t = oed[o["test"]]["test"]
