@@ -25,16 +25,20 @@ sys.path.insert(0, str(HERE))
 from measure import (RESULTS, make_law, measure_csl, measure_drop, measure_lab,  # noqa: E402
                      measure_oed, oed_tests, tmd_tests)
 
-TAGS = ("off", "hertz", "rearr", "pren", "pren_s", "gradual", "gradual_s", "candidate",
-        "ship")
-MECH_OF = {"candidate": "rearr+pren+gradual", "pren_s": "pren", "gradual_s": "gradual",
-           "ship": "rearr+gradual"}
-#: Not fitted: a fitted set (None: the shipped file) plus the mechanism's own parameter
-#: (for the mechanisms that do not act on the oedometer, whose joint fit trades the
-#: triaxial tests away for it), and the recommendation: rearr's fit with rho = 0.3.
+TAGS = ("off", "hertz", "rearr", "pren", "pren_s", "gradual", "gradual_s", "rearr_gradual",
+        "candidate", "ship")
+MECH_OF = {"candidate": "rearr+pren+gradual", "ship": "rearr+pren+gradual", "pren_s": "pren",
+           "gradual_s": "gradual", "rearr_gradual": "rearr+gradual"}
+#: The fit file of a tag when it is not ``fit_<tag>.json``.
+FIT_FILE = {"candidate": "candidate2"}
+#: Not fitted: a fitted set (None: the shipped file) plus fixed values: the shipped file plus
+#: the mechanism's own parameter (for the mechanisms that do not act on the oedometer, whose
+#: joint fit trades the triaxial tests away for it); rearr's fit with rho = 0.3; and the
+#: recommendation, the candidate's fit with den_m fixed at 2/3 (fitted: 0.665, twice).
 FIXED = {"pren_s": (None, {"cs_lam": 0.02}), "gradual_s": (None, {"rho": 0.3}),
-         "ship": ("rearr", {"rho": 0.3})}
+         "rearr_gradual": ("rearr", {"rho": 0.3}), "ship": ("candidate", {"den_m": 2.0 / 3.0})}
 FINE = "axisym:32x32+sym"
+SHEAR_TAGS = ("off", "hertz", "rearr", "pren_s", "gradual_s", "ship")
 FIT_KEYS = ("kn_over_r_g", "kt_over_kn", "phi_g", "gamma_t", "hz_ref", "hz_exp", "gam_v",
             "den_m", "cs_lam", "rho", "chi_v")
 
@@ -45,7 +49,8 @@ def law_kw(tag):
     if tag in FIXED:
         base, extra = FIXED[tag]
         return dict(law_kw(base) if base else {}, **extra)
-    return json.loads((RESULTS / f"fit_{tag}.json").read_text())["best"]["kw"]
+    name = FIT_FILE.get(tag, tag)
+    return json.loads((RESULTS / f"fit_{name}.json").read_text())["best"]["kw"]
 
 
 def run(tag, oed, tmd):
@@ -127,7 +132,7 @@ def plots(runs, oed, tmd):
     import matplotlib.pyplot as plt
 
     # e - ln sigma_v
-    fig, axes = plt.subplots(3, 3, figsize=(17, 13), squeeze=False)
+    fig, axes = plt.subplots(4, 3, figsize=(17, 17), squeeze=False)
     for ax, r in zip(axes.flat, runs, strict=False):
         for i, o in enumerate(r["oed"]):
             t = oed[o["test"]]["test"]
@@ -171,8 +176,9 @@ def plots(runs, oed, tmd):
     plt.close(fig)
     # q and e vs eps_a, loose
     fig, axes = plt.subplots(2, 2, figsize=(13, 8))
+    few = [r for r in runs if r["tag"] in SHEAR_TAGS]
     for j, key in enumerate(("d32", "d16")):
-        for i, r in enumerate(runs):
+        for i, r in enumerate(few):
             x = r[key][0]["run"]
             axes[0, j].plot(100 * x["eps_a"], x["q"] / 1e3, color=f"C{i}", lw=0.8,
                             label=f"{r['tag']} (max drop {r[key][0]['drop']:.1f} %)")
@@ -207,7 +213,7 @@ def plots(runs, oed, tmd):
 
 def main(argv=None):
     tags = [t for t in (sys.argv[1].split(",") if len(sys.argv) > 1 else TAGS)
-            if t == "off" or t in FIXED or (RESULTS / f"fit_{t}.json").exists()]
+            if t == "off" or t in FIXED or (RESULTS / f"fit_{FIT_FILE.get(t, t)}.json").exists()]
     oed, tmd = oed_tests(), tmd_tests()
     runs = []
     for tag in tags:
@@ -216,7 +222,35 @@ def main(argv=None):
     rows = [summary(r) for r in runs]
     write_table(rows)
     (RESULTS / "measures.json").write_text(json.dumps(rows, indent=1, default=float))
+    write_curves(runs)
     plots(runs, oed, tmd)
+
+
+def write_curves(runs):
+    """The model curves behind the figures, as CSV."""
+    with (RESULTS / "oedometer_curves.csv").open("w") as f:
+        f.write("mechanism,test,sigma_v_kPa,sigma_h_kPa,e,eps_a\n")
+        for r in runs:
+            for o in r["oed"]:
+                for row in o["curve"]:
+                    f.write(f"{r['tag']},{o['test']},{row[0] / 1e3:.6g},{row[1] / 1e3:.6g},"
+                            f"{row[2]:.8f},{row[3]:.8g}\n")
+    with (RESULTS / "csl_end_states.csv").open("w") as f:
+        f.write("mechanism,e0,p0_kPa,completed,e_end,p_end_kPa,max_drop_pct\n")
+        for r in runs:
+            for x in r["csl"]["rows"]:
+                f.write(f"{r['tag']},{x['e0']},{x['p0'] / 1e3:g},{int(x['ok'])},{x['e_end']:.6f},"
+                        f"{x['p_end'] / 1e3:.5g},{x['drop']:.3f}\n")
+    with (RESULTS / "shear_curves.csv").open("w") as f:
+        f.write("mechanism,set,e0,p0_kPa,eps_a,q_kPa,p_kPa,e\n")
+        for r in runs:
+            for key, oset in (("d16", "axisym:16x16+sym"), ("d32", FINE)):
+                for x in r[key]:
+                    run = x["run"]
+                    for i in range(len(run["eps_a"])):
+                        f.write(f"{r['tag']},{oset},{x['e0']},{x['p0'] / 1e3:g},"
+                                f"{run['eps_a'][i]:.6g},{run['q'][i] / 1e3:.6g},"
+                                f"{run['p'][i] / 1e3:.6g},{run['e'][i]:.6f}\n")
 
 
 if __name__ == "__main__":
