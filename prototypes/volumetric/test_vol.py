@@ -25,9 +25,10 @@ def test_off_is_the_package():
 
 
 @pytest.mark.parametrize("ne", [0.0, 0.5, 1.0])
-def test_contact_force_is_the_derivative_of_its_work(ne):
-    """Hertz-type law: K = dN/d delta (central differences), N(0) = 0, and the work of
-    N over a closed overlap cycle is zero (a potential force: no energy created)."""
+def test_contact_law_tangent_and_power(ne):
+    """N(delta) = kn delta (delta/delta_r + eps)^n: K = dN/d delta (central differences,
+    both sides of the opening), N(0) = 0, and well above eps delta_r the force grows as
+    delta^(1 + n) (Hertz: 1.5), the secant stiffness as delta^n."""
     kn, dr = 1e5, 1e-6
     for delta in (-3e-7, 1e-8, 2e-7, 3e-6):
         h = 1e-6 * max(abs(delta), dr)
@@ -36,11 +37,9 @@ def test_contact_force_is_the_derivative_of_its_work(ne):
         _, k = kv.contact(delta, kn, dr, ne)
         assert (n_p - n_m) / (2 * h) == pytest.approx(k, rel=1e-6)
     assert kv.contact(0.0, kn, dr, ne)[0] == 0.0
-    x = np.linspace(0.0, 4e-6, 4001)
-    f = np.array([kv.contact(v, kn, dr, ne)[0] for v in x])
-    w_in = np.trapz(f, x)
-    w_out = np.trapz(f[::-1], x[::-1])
-    assert abs(w_in + w_out) <= 1e-12 * abs(w_in)
+    n1, _ = kv.contact(1e-4, kn, dr, ne)
+    n4, _ = kv.contact(4e-4, kn, dr, ne)
+    assert math.log(n4 / n1) / math.log(4.0) == pytest.approx(1.0 + ne, abs=2e-4)
 
 
 def test_gradual_weight_is_continuous_and_monotonic():
