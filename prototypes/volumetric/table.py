@@ -245,7 +245,7 @@ def write_curves(runs):
         f.write("mechanism,set,e0,p0_kPa,eps_a,q_kPa,p_kPa,e\n")
         for r in runs:
             for key, oset in (("d16", "axisym:16x16+sym"), ("d32", FINE)):
-                for x in r[key]:
+                for x in r[key][:1]:  # the loose case, e0 0.95 at 200 kPa
                     run = x["run"]
                     for i in range(len(run["eps_a"])):
                         f.write(f"{r['tag']},{oset},{x['e0']},{x['p0'] / 1e3:g},"
