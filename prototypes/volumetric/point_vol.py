@@ -403,3 +403,30 @@ def max_drop(eps_a, q, window=1e-3):
         seg = q[i:j]
         best = max(best, 100.0 * (q[i] - seg.min()) / q[i])
     return best
+
+
+def undrained(law: Law, e0_lab, p0, eps_max=0.20, da=1e-3, da_first=2e-4, eps_fine=0.02):
+    """Undrained (constant volume: b = -a / 2) triaxial compression from e0_lab after
+    isotropic consolidation to p0; the events and the renewal at fixed strain."""
+    e0m = e0_model_for(law, e0_lab, p0)
+    pt = Point(law, e0m)
+    isotropic(pt, p0)
+    ea0 = pt.pt[kv.EA]
+    out = {k: [] for k in ("eps_a", "q", "p")}
+
+    def rest():
+        s, r, _ = pt.trial(0.0, 0.0)
+        pt.accept(s, r)
+
+    while pt.pt[kv.EA] - ea0 < eps_max - 1e-12:
+        a = da_first if pt.pt[kv.EA] - ea0 < eps_fine - 1e-12 else da
+        sa, sr, _ = pt.trial(a, -0.5 * a)
+        pt.accept(sa, sr)
+        pt.settle(rest)
+        sa, sr = pt.stress
+        out["eps_a"].append(pt.pt[kv.EA] - ea0)
+        out["q"].append(sa - sr)
+        out["p"].append((sa + 2 * sr) / 3)
+        if out["p"][-1] < 1e-3 * p0:
+            break
+    return {k: np.array(v) for k, v in out.items()}
