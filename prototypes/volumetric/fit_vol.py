@@ -5,14 +5,17 @@ oedometer tests from the laboratory e at 25 kPa (:mod:`measure`). Objective: the
 squares of the criteria's normalised misses,
 
     J = 2 (q_err / 7 %)^2 + 2 (eps_v_err / 0.6 %)^2
-        + 0.5 sum_OE (ln(de_model / de_lab) / ln 1.2)^2 + 0.5 sum_OE ((rec_model - rec_lab) / 0.1)^2,
+        + 0.5 sum_OE (ln(de_model / de_lab) / ln 1.2)^2
+        + 0.5 sum_OE ((rec_model - rec_lab) / 0.1)^2
 
-(with ``--csl`` also 2 ((0.03 - (e_c(100) - e_c(400)))_+ / 0.005)^2; q_err, eps_v_err: the means over the ten tests at eps_a = 1, 2, 5, 10, 15, 20 %), so
-that each term is below its weight where its criterion is met. Nelder-Mead on the
-named parameters (log scale for the positive scale parameters, clipped to bounds).
+(with ``--csl`` also 2 ((0.03 - (e_c(100) - e_c(400)))_+ / 0.005)^2; q_err, eps_v_err:
+the means over the ten tests at eps_a = 1, 2, 5, 10, 15, 20 %), so that each term is
+below its weight where its criterion is met. Nelder-Mead on the named parameters (log
+scale for the positive scale parameters, clipped to bounds).
 
-    PYTHONPATH=. NUMBA_CACHE_DIR=.numba-cache nice -n 15 python3 prototypes/volumetric/fit_vol.py \
-        --mech compress --fit kn_over_r_g,phi_g,gam_v,chi_v --start '{"gam_v": 0.005}' --maxfev 60
+    PYTHONPATH=. NUMBA_CACHE_DIR=.numba-cache nice -n 15 \
+        python3 prototypes/volumetric/fit_vol.py --mech rearr \
+        --fit kn_over_r_g,phi_g,gamma_t,gam_v,den_m --start '{"gam_v": 3, "den_m": 4}' --maxfev 90
 """
 
 from __future__ import annotations
@@ -29,13 +32,21 @@ from scipy.optimize import minimize
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from measure import (RESULTS, make_law, measure_csl, measure_lab, measure_oed, oed_tests,
-                     tmd_tests)  # noqa: E402
+from measure import (  # noqa: E402
+    RESULTS,
+    make_law,
+    measure_csl,
+    measure_lab,
+    measure_oed,
+    oed_tests,
+    tmd_tests,
+)
 from point_vol import Law  # noqa: E402
 
 BOUNDS = {"kn_over_r_g": (1e7, 2e9), "kt_over_kn": (0.05, 1.5), "phi_g": (10.0, 50.0),
           "gamma_t": (3e-3, 0.3), "hz_ref": (1e-5, 0.1), "hz_exp": (0.0, 1.0),
-          "gam_v": (5e-4, 100.0), "chi_v": (0.0, 1.0), "den_m": (0.0, 8.0), "cs_lam": (0.0, 0.2), "cs_ref": (1e-6, 0.1), "rho": (0.005, 1.0)}
+          "gam_v": (5e-4, 100.0), "chi_v": (0.0, 1.0), "den_m": (0.0, 8.0),
+          "cs_lam": (0.0, 0.2), "cs_ref": (1e-6, 0.1), "rho": (0.005, 1.0)}
 LOG = {"kn_over_r_g", "gamma_t", "hz_ref", "gam_v", "rho", "cs_ref"}
 
 

@@ -18,10 +18,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+from measure import make_law  # noqa: E402
 from point_vol import drained, max_drop, undrained  # noqa: E402
 from table import MECH_OF, law_kw  # noqa: E402
-
-from measure import make_law  # noqa: E402
 
 TAGS = ("off", "gradual_s", "rearr_gradual", "ship")
 E0S = (0.70, 0.75, 0.80, 0.85, 0.90, 0.95, 1.00)
@@ -30,7 +29,9 @@ P0S = (50e3, 100e3, 200e3, 400e3)
 
 def main():
     out = {}
-    lines = ["| law | set | max drop, % (<= 3) | runs over 3 % (of 28) | failed runs | undrained e0 1.00: eps_a at p < 0.1 p0 (<= 15 %) | undrained e0 0.75: p / p0 at 5 % (> 1) |",
+    lines = ["| law | set | max drop, % (<= 3) | runs over 3 % (of 28) | failed runs "
+             "| undrained e0 1.00: eps_a at p < 0.1 p0 (<= 15 %) "
+             "| undrained e0 0.75: p / p0 at 5 % (> 1) |",
              "|---|---|---|---|---|---|---|"]
     for tag in TAGS:
         mech, kw = MECH_OF.get(tag, tag), law_kw(tag)

@@ -18,7 +18,6 @@ repository root, ``PYTHONPATH=.``); ``--law '{"hz_ref": 1e-3, ...}'`` sets param
 from __future__ import annotations
 
 import argparse
-import csv
 import glob
 import json
 import math

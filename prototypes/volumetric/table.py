@@ -22,8 +22,16 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from measure import (RESULTS, make_law, measure_csl, measure_drop, measure_lab,  # noqa: E402
-                     measure_oed, oed_tests, tmd_tests)
+from measure import (  # noqa: E402
+    RESULTS,
+    make_law,
+    measure_csl,
+    measure_drop,
+    measure_lab,
+    measure_oed,
+    oed_tests,
+    tmd_tests,
+)
 
 TAGS = ("off", "hertz", "rearr", "pren", "pren_s", "gradual", "gradual_s", "rearr_gradual",
         "candidate", "ship")
@@ -107,12 +115,16 @@ def write_table(rows):
 
     def ok(b):
         return "yes" if b else "**no**"
-    lines = ["| mechanism | de model/lab OE1/4/8/12 (0.8-1.2) | recovered OE1/4/8/12 (lab 0.15/0.22/0.34/0.40, +-0.1) "
-             "| e_c(100)-e_c(400) (>= 0.025) | max q drop / 1e-3, % (<= 3): 0.95/200 kPa, max of 3, 32x32 [16x16] "
-             "| lab q / eps_v, % (<= 7 / 0.6) | range of e 30-40 %, e0 0.95 (<= 0.01) |", "|---|---|---|---|---|---|---|"]
+    lines = ["| mechanism | de model/lab OE1/4/8/12 (0.8-1.2) "
+             "| recovered OE1/4/8/12 (lab 0.15/0.22/0.34/0.40, +-0.1) "
+             "| e_c(100)-e_c(400) (>= 0.025) "
+             "| max q drop / 1e-3, % (<= 3): 0.95/200 kPa, max of 3, 32x32 [16x16] "
+             "| lab q / eps_v, % (<= 7 / 0.6) | range of e 30-40 %, e0 0.95 (<= 0.01) |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
-            f"| {r['mechanism']} | {r['de_ratio']} ({ok(r['de_ok'])}) | {r['rec']} ({ok(r['rec_ok'])}) "
+            f"| {r['mechanism']} | {r['de_ratio']} ({ok(r['de_ok'])}) "
+            f"| {r['rec']} ({ok(r['rec_ok'])}) "
             f"| {r['csl_dec']:.4f} ({ok(r['csl_ok'])}"
             + (f", {r['csl_failed']} runs failed" if r["csl_failed"] else "") + ") "
             f"| {r['drop_loose_32']:.2f}, {r['drop_max_32']:.2f} [{r['drop_loose_16']:.1f}, "
@@ -163,9 +175,6 @@ def plots(runs, oed, tmd):
         if math.isfinite(c["lam"]):
             pp = np.geomspace(60e3, 900e3, 20)
             ax.semilogx(pp / 1e3, c["a"] - c["lam"] * np.log(pp), "-", color=f"C{i}", lw=0.8)
-    lab = [t for t in tmd if t["name"] in ("TMD2", "TMD4")]
-    for t in lab:
-        ax.plot([], [])
     ax.semilogx([182, 536], [0.968, 0.945], "k*", ms=10, label="lab end states TMD2, TMD4")
     ax.set(xlabel="p (kPa)", ylabel="e", title="end states at 60 % (drained, e0 0.95 and 0.75, "
            "50-400 kPa)")
@@ -183,7 +192,8 @@ def plots(runs, oed, tmd):
             axes[0, j].plot(100 * x["eps_a"], x["q"] / 1e3, color=f"C{i}", lw=0.8,
                             label=f"{r['tag']} (max drop {r[key][0]['drop']:.1f} %)")
             axes[1, j].plot(100 * x["eps_a"], x["e"], color=f"C{i}", lw=0.8)
-        axes[0, j].set(title=f"drained e0 0.95, 200 kPa, {FINE if key == 'd32' else 'axisym:16x16+sym'}",
+        oset = FINE if key == "d32" else "axisym:16x16+sym"
+        axes[0, j].set(title=f"drained e0 0.95, 200 kPa, {oset}",
                        ylabel="q (kPa)")
         axes[1, j].set(xlabel="eps_a (%)", ylabel="e")
         axes[0, j].legend(fontsize=7)
