@@ -2,8 +2,8 @@
 
 One material point, loading axisymmetric about x1 (``axisym:NxM+sym`` sets of the
 package), normal projection (H3D-NOTES §4). The hexagon update is the package's
-implicit sub-step, called read-only from :mod:`h3d_fenicsx.law.kernel` (``_hex_step``,
-``_hex_stress``: eqs. 8, 9c, 11, A2-A4 with the corrections of H3D-NOTES §2); this module
+implicit sub-step, called read-only from :mod:`h3d_fenicsx.law.hexagon` (``hex_step``,
+``hex_stress``: eqs. 8, 9c, 11, A2-A4 with the corrections of H3D-NOTES §2); this module
 adds, around it, the renewal mechanisms of ``README.md`` (same folder):
 
 ``MECH_NONE``     the published law (buckled meso-structures are lost for good);
@@ -54,7 +54,8 @@ import math
 import numba
 import numpy as np
 
-from h3d_fenicsx.law.kernel import _hex_step, _hex_stress
+from h3d_fenicsx.law.hexagon import hex_step as _hex_step
+from h3d_fenicsx.law.hexagon import hex_stress as _hex_stress
 
 NS = 14
 L1, L2, L3, D1, SA, CA, T1, D3, SB, CB, T3, ST, W, G = range(NS)
