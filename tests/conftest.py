@@ -8,7 +8,8 @@ Where the FE stack must be there (the image: ``tests/run_suite.sh`` sets
 ``H3D_REQUIRE_FEM=1``), a skip would hide a broken install behind a green suite,
 so there :func:`require` fails instead of skipping, every ``test_fe_*`` module must
 collect tests, and the only skips allowed are those whose reason starts with
-``"mpi:"`` (tests that run only serially or only under MPI).
+``"mpi:"`` (tests that run only serially or only under MPI) or ``"git:"`` (tests of the
+back-to-back benchmark, which needs a git checkout with the reference commit).
 """
 
 import gc
@@ -149,6 +150,9 @@ def pytest_collection_modifyitems(config, items):
 
 
 _SKIPPED: list[tuple[str, str]] = []
+#: Skips that do not hide a broken FE install: a test that runs only serially or only
+#: under MPI, and one that needs the git history of a checkout (the image has none).
+ALLOWED_SKIPS = ("mpi:", "git:")
 
 
 def pytest_runtest_logreport(report):
@@ -160,8 +164,9 @@ def pytest_runtest_logreport(report):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """With H3D_REQUIRE_FEM=1, a skip other than an ``mpi:`` one fails the run."""
-    bad = [(node, why) for node, why in _SKIPPED if not why.startswith("mpi:")]
+    """With H3D_REQUIRE_FEM=1, a skip other than an ``mpi:`` or ``git:`` one fails the
+    run."""
+    bad = [(node, why) for node, why in _SKIPPED if not why.startswith(ALLOWED_SKIPS)]
     if REQUIRE_FEM and bad:
         for node, why in bad:
             print(f"\nH3D_REQUIRE_FEM=1: {node} was skipped ({why})")

@@ -19,6 +19,7 @@ import importlib.util
 import json
 import math
 import re
+import shutil
 import subprocess
 import sys
 import types
@@ -54,6 +55,9 @@ def bc():
 
 
 def _has_ref():
+    """Whether git is there and knows the reference commit (the image has no git)."""
+    if shutil.which("git") is None:
+        return False
     return subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{REF}^{{commit}}"],
                           cwd=REPO, capture_output=True).returncode == 0
 
@@ -181,7 +185,7 @@ print(json.dumps({"sliding_stress": values[i], "numpy_stress": None, "args": sys
 '''
 
 
-@pytest.mark.skipif(not _has_ref(), reason=f"commit {REF} not in this repository")
+@pytest.mark.skipif(not _has_ref(), reason=f"git: commit {REF} not in this checkout")
 def test_compare_kernel_mode_with_a_stub(bc, tmp_path, monkeypatch, capsys):
     stub = tmp_path / "stub.py"
     stub.write_text(STUB)
@@ -215,7 +219,7 @@ def _run_compare(*args):
                           cwd=REPO, capture_output=True, text=True)
 
 
-@pytest.mark.skipif(not _has_ref(), reason=f"commit {REF} not in this repository")
+@pytest.mark.skipif(not _has_ref(), reason=f"git: commit {REF} not in this checkout")
 def test_compare_command_mode_runs_each_version_in_its_tree():
     # the command prints which package it imported; a failing check stops with exit 2
     check = ("python -c \"import h3d_fenicsx, os, sys; from pathlib import Path; "
@@ -287,7 +291,7 @@ def test_compare_command_wall_and_cpu_times(ref_copy):
 def test_compare_refuses_in_one_line(args, text):
     if "--ref" in args or "--command" in args:
         if not _has_ref():
-            pytest.skip(f"commit {REF} not in this repository")
+            pytest.skip(f"git: commit {REF} not in this checkout")
     res = _run_compare(*args)
     assert res.returncode == 2
     assert res.stdout.strip() == "" or "--command" in args  # the header may precede a failure

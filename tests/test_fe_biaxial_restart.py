@@ -82,8 +82,9 @@ def test_interrupted_and_restarted_biaxial_equals_the_uninterrupted_one(comm, sh
     exact = comm.size == 1 or D == 0
     _assert_same(full, cont, exact)
     # the end state itself, unknowns (all parts of a mixed one) and material state
+    canonical = spec.operator.material.canonical_state  # dead fields: whatever a buffer held
     for x, y in [(spec.w.x.array, full_spec.w.x.array),
-                 (spec.operator.state0, full_spec.operator.state0)]:
+                 (canonical(spec.operator.state0), canonical(full_spec.operator.state0))]:
         if exact:
             np.testing.assert_array_equal(x, y)
         else:

@@ -139,7 +139,9 @@ def test_interrupted_and_continued_footing_equals_the_uninterrupted_one(comm, sh
                 k: v for k, v in y.items() if k != "wall_s"}, i
     if exact:  # the end state itself: unknowns and material state
         np.testing.assert_array_equal(model.w.x.array, full_model.w.x.array)
-        np.testing.assert_array_equal(model.operator.state0, full_model.operator.state0)
+        mat = model.operator.material  # the fields of buckled meso-structures are dead
+        np.testing.assert_array_equal(mat.canonical_state(model.operator.state0),
+                                      mat.canonical_state(full_model.operator.state0))
 
 
 def test_a_checkpoint_of_another_run_is_refused(comm, shared_tmp, iso_state):

@@ -54,8 +54,9 @@ def test_homogeneous_specimen_with_renewal_equals_material_point(comm, small_mes
     state = spec.operator.state0[: spec.operator.n_owned_points]
     w = state[:, mat._wofs:mat._wofs + k]
     assert np.ptp(w / mat.orientations.weights, axis=1).min() > 0.01
-    np.testing.assert_allclose(state, np.broadcast_to(mp.state, state.shape), rtol=0,
-                               atol=1e-6 * np.abs(mp.state).max())
+    ref = mat.canonical_state(mp.state)  # the fields of buckled meso-structures are dead
+    np.testing.assert_allclose(mat.canonical_state(state), np.broadcast_to(ref, state.shape),
+                               rtol=0, atol=1e-6 * np.abs(ref).max())
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size == 1, reason="mpi: compares 1 rank with the MPI run")

@@ -274,6 +274,18 @@ class H3DMaterial(Material):
         out["t3"] = np.where(alive_b, _lay.field(state, k, _lay.T3), 0.0)
         return out
 
+    def canonical_state(self, state: np.ndarray) -> np.ndarray:
+        """A copy of ``state`` with the fields of every wholly buckled meso-structure set
+        to zero. The kernels never read nor write them (:mod:`h3d_fenicsx.law.layout`), so
+        they keep whatever the buffer held; two states of the same material state are
+        equal bit for bit once canonical."""
+        out = np.array(state, dtype=np.float64, copy=True, order="C")
+        k = self.orientations.size
+        dead = (_lay.status(out, k) & _lay.BUCKLED) == _lay.BUCKLED
+        records = out[:, _lay.NX:_lay.NX + _lay.NFIELDS * k].reshape(out.shape[0], k, -1)
+        records[dead] = 0.0
+        return out
+
     def quantities(self, state: np.ndarray) -> dict[str, np.ndarray]:
         """Per-point outputs.
 

@@ -134,6 +134,12 @@ class Material:
         (in place); return the number of points changed (then re-equilibrated)."""
         return 0
 
+    def canonical_state(self, state: np.ndarray) -> np.ndarray:
+        """A copy of ``state`` in which what the law never reads is set to zero, so that
+        two states of the same material state are equal bit for bit (comparisons of
+        runs, checkpoints). The base class reads everything: a plain copy."""
+        return np.array(state, dtype=np.float64, copy=True)
+
     def describe(self) -> dict:
         """Parameters of the law as a plain dict (written with the results)."""
         return {"material": type(self).__name__}
