@@ -224,6 +224,38 @@ def _scrambled_buckled(s):
     return out
 
 
+@pytest.mark.parametrize("event_mode", [False, True])
+def test_fields_of_buckled_meso_structures_are_never_read(event_mode):
+    """The vectorised kernel (one sub-step) reads and writes the living meso-structures
+    only: nonsense in the fields of the buckled ones changes neither the stress nor the
+    tangent nor the living part of the end state, and ``canonical_state`` makes states
+    that differ only there equal bit for bit."""
+    mat = material("turned:6x6x8", event_mode=event_mode, n_substeps=1)
+    s = preload(mat)
+    for _ in range(40):
+        _, _, s = step(mat, s, shear(-2e-4))
+        mat.commit_events(s)
+    k = mat.orientations.size
+    dead = (K.status(s, k) & K.BUCKLED) == K.BUCKLED
+    assert 0.2 < dead.mean() < 0.9
+    scrambled = s.copy()
+    records = scrambled[:, K.NX:K.NX + K.NFIELDS * k].reshape(1, k, K.NFIELDS)
+    records[dead] = np.pi * 1e3  # nonsense where nothing reads
+    a, b = step(mat, s, shear(-2e-4), tangent=True), step(mat, scrambled, shear(-2e-4),
+                                                           tangent=True)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(s, scrambled)
+    np.testing.assert_array_equal(mat.canonical_state(s), mat.canonical_state(scrambled))
+    np.testing.assert_array_equal(mat.canonical_state(a[2]), mat.canonical_state(b[2]))
+    c = mat.canonical_state(s)
+    live = ~dead[0]
+    np.testing.assert_array_equal(c[0, K.NX:K.NX + 7 * k].reshape(k, 7)[live],
+                                  s[0, K.NX:K.NX + 7 * k].reshape(k, 7)[live])
+    assert not c[0, K.NX:K.NX + 7 * k].reshape(k, 7)[dead[0]].any()
+    np.testing.assert_array_equal(mat.stress_of(c), mat.stress_of(s))
+
+
 @pytest.mark.parametrize("buckling", ["meso", "hexagon"])
 def test_invariants_on_every_meso_structure(buckling):
     mat = material("turned:6x6x8", PAR.with_overrides(buckling=buckling), event_mode=False,
