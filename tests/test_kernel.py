@@ -631,8 +631,12 @@ def test_threaded_update_is_bitwise_the_serial_one(general):
     de = np.array([shear(-2e-4 * (1 + 0.1 * i), 0.3 + 0.02 * i) for i in range(5)])
     for _ in range(25):
         out = [step(m, si, de, tangent=True) for m, si in zip(mats, s, strict=True)]
-        for a, b in zip(out[0], out[1], strict=True):
+        for a, b in zip(out[0][:2], out[1][:2], strict=True):
             np.testing.assert_array_equal(a, b)
+        # the states, but for the fields of buckled meso-structures (whatever the fresh
+        # buffers held: no kernel reads them)
+        np.testing.assert_array_equal(mats[0].canonical_state(out[0][2]),
+                                      mats[0].canonical_state(out[1][2]))
         s = [o[2] for o in out]
         assert mats[0].commit_events(s[0]) == mats[1].commit_events(s[1])
     assert mats[0].quantities(s[0])["buckled_fraction"].min() > 0
