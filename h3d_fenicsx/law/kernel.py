@@ -92,20 +92,15 @@ def copy_frame(state0, state1, p, nk):
 
 
 @numba.njit(**_JIT_INLINE)
-def opening(st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_tol,
-            hexagon_wise, event_mode):
-    """Opening check after a sub-step (a normal force would become <= 0, beyond the band).
+def opening_rule(st, alive_a, alive_b, open_a, open_b, hexagon_wise, event_mode):
+    """What an opening does (H3D-NOTES §4), given which living hexagons opened.
 
-    Returns ``(st, alive_a, alive_b, gone)``: in event mode the opening hexagons are
-    only flagged (the buckled set stays frozen); otherwise they buckle now, and
-    ``gone`` tells that the whole meso-structure has (stop integrating it).
+    ``meso`` buckling takes both hexagons with either; in event mode the opening ones
+    are only flagged (the buckled set stays frozen); otherwise they buckle now. Returns
+    ``(st, alive_a, alive_b)``.
     """
-    open_a = alive_a and (bad_a or two_r - d1 < open_tol
-                          or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
-    open_b = alive_b and (bad_b or two_r - d3 < open_tol
-                          or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
     if not (open_a or open_b):
-        return st, alive_a, alive_b, False
+        return st, alive_a, alive_b
     if not hexagon_wise:
         open_a = alive_a
         open_b = alive_b
@@ -114,13 +109,30 @@ def opening(st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_
             st |= FLAG_A
         if open_b:
             st |= FLAG_B
-        return st, alive_a, alive_b, False
+        return st, alive_a, alive_b
     if open_a:
         st |= BUCKLED_A
         alive_a = False
     if open_b:
         st |= BUCKLED_B
         alive_b = False
+    return st, alive_a, alive_b
+
+
+@numba.njit(**_JIT_INLINE)
+def opening(st, alive_a, alive_b, bad_a, bad_b, l1, d1, ca, d3, cb, two_r, open_tol,
+            hexagon_wise, event_mode):
+    """Opening check after a sub-step (a normal force would become <= 0, beyond the band).
+
+    Returns ``(st, alive_a, alive_b, gone)``; ``gone`` tells that the whole
+    meso-structure has buckled (stop integrating it). The rule: :func:`opening_rule`.
+    """
+    open_a = alive_a and (bad_a or two_r - d1 < open_tol
+                          or two_r - (l1 - 2.0 * d1 * ca) < open_tol)
+    open_b = alive_b and (bad_b or two_r - d3 < open_tol
+                          or two_r - (l1 - 2.0 * d3 * cb) < open_tol)
+    st, alive_a, alive_b = opening_rule(st, alive_a, alive_b, open_a, open_b, hexagon_wise,
+                                        event_mode)
     return st, alive_a, alive_b, not (alive_a or alive_b)
 
 

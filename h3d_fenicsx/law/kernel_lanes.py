@@ -39,6 +39,7 @@ from h3d_fenicsx.law.kernel import (
     _sofs,
     copy_frame,
     finish_point,
+    opening_rule,
     to_meso_sign,
 )
 from h3d_fenicsx.law.layout import (
@@ -47,8 +48,6 @@ from h3d_fenicsx.law.layout import (
     BUCKLED_B,
     D1,
     D3,
-    FLAG_A,
-    FLAG_B,
     L1,
     L2,
     L3,
@@ -410,24 +409,9 @@ def _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weight
         st = np.int64(sb0[p, so + k]) & ~(SLIDE_A | SLIDE_B)
         alive_a = alive[i]
         alive_b = alive[b]
-        open_a = alive_a and hb[H_OPEN * _CH + i] != 0.0
-        open_b = alive_b and hb[H_OPEN * _CH + b] != 0.0
-        if open_a or open_b:
-            if not hexagon_wise:
-                open_a = alive_a
-                open_b = alive_b
-            if event_mode:
-                if open_a:
-                    st |= FLAG_A
-                if open_b:
-                    st |= FLAG_B
-            else:
-                if open_a:
-                    st |= BUCKLED_A
-                    alive_a = False
-                if open_b:
-                    st |= BUCKLED_B
-                    alive_b = False
+        st, alive_a, alive_b = opening_rule(
+            st, alive_a, alive_b, alive_a and hb[H_OPEN * _CH + i] != 0.0,
+            alive_b and hb[H_OPEN * _CH + b] != 0.0, hexagon_wise, event_mode)
         if alive_a and hb[H_SLIDE * _CH + i] != 0.0:
             st |= SLIDE_A
         if alive_b and hb[H_SLIDE * _CH + b] != 0.0:
