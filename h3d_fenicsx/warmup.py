@@ -35,10 +35,10 @@ def main() -> None:
     t0 = time.perf_counter()
     _exercise(LinearElastic(1e7, 0.3))
     params = default_parameters()
-    _exercise(H3DMaterial(params))  # the normal-projection kernel
+    _exercise(H3DMaterial(params))  # the vectorised kernel (normal projection, 1 sub-step)
     _exercise(H3DMaterial(params, threads=True))  # its thread-parallel compilation
     literal = params.with_overrides(localisation="literal", orientations="product:2x2x2")
-    _exercise(H3DMaterial(literal))  # the general kernel
+    _exercise(H3DMaterial(literal))  # the scalar kernel
     _exercise(H3DMaterial(literal, threads=True))
     turnover = params.with_overrides(renewal="turnover", orientations="product:2x2x2")
     _exercise(H3DMaterial(turnover))  # the renewal turnover
