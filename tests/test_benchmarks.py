@@ -237,10 +237,11 @@ def test_compare_command_mode_runs_each_version_in_its_tree():
 @pytest.fixture(scope="module")
 def ref_copy(tmp_path_factory):
     """A copy of the package as a reference checkout (no git needed)."""
-    import shutil
+    import h3d_fenicsx
 
+    # the package as imported (in the image it is installed, not in the checkout)
     ref = tmp_path_factory.mktemp("compare") / "ref"
-    shutil.copytree(REPO / "h3d_fenicsx", ref / "h3d_fenicsx",
+    shutil.copytree(Path(h3d_fenicsx.__file__).resolve().parent, ref / "h3d_fenicsx",
                     ignore=shutil.ignore_patterns("__pycache__"))
     return ref
 
