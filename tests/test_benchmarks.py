@@ -246,6 +246,9 @@ def ref_copy(tmp_path_factory):
     return ref
 
 
+@pytest.mark.skipif(not (REPO / "h3d_fenicsx").is_dir(), reason=(
+    "git: the new version is a source checkout, and this one holds no package (the image "
+    "installs it apart)"))
 def test_compare_ref_tree_is_used_as_given(ref_copy):
     ref = ref_copy  # kept after the run: it is not the comparison's to remove
     check = ("python -c \"import h3d_fenicsx, sys; from pathlib import Path; "
@@ -261,6 +264,9 @@ def test_compare_ref_tree_is_used_as_given(ref_copy):
     assert (ref / "h3d_fenicsx" / "__init__.py").is_file()
 
 
+@pytest.mark.skipif(not (REPO / "h3d_fenicsx").is_dir(), reason=(
+    "git: the new version is a source checkout, and this one holds no package (the image "
+    "installs it apart)"))
 def test_compare_command_wall_and_cpu_times(ref_copy):
     # 0.4 s asleep, then 0.3 s of CPU: the wall time holds both, the CPU time (the
     # command's process) the busy part and the interpreter's start only
