@@ -13,9 +13,9 @@ cone (eq. A4 with C_1) the same way.
 
 Only the living meso-structures are read and written: a buckled one costs its status
 byte (:mod:`h3d_fenicsx.law.layout`). The sums (16) and the tangent's sums run over the
-lanes with reassociation allowed (vector partial sums): the result differs from a
+lanes as four partial sums in an order the source fixes: the result differs from a
 sequential sum at round-off level, and depends only on the point's own state, never
-on the partition or on the threads.
+on the partition, the threads or the compilation (no fast-math flag).
 
 Tangent. With one sub-step the start state does not depend on the increment, so the
 forward derivatives of :func:`hexagon.hex_dir` start from zero: hexagon A depends on
@@ -76,10 +76,10 @@ M_R = 12    # 18 rows: the rotation rows R[a, j], a = 0..2 (n n, t t, w w), j = 
 M_H = 30    # 18 rows: H[a, q] = (G R)[a, q]
 _NM = 48
 
-_FAST_SUMS = dict(_JIT, fastmath={"reassoc", "nsz", "contract"})
-#: The tangent's passes: fused multiply-adds allowed (round-off of the tangent only; the
-#: stress, the state and the regime flags are computed without, as by the scalar kernel).
-_FAST_TANGENT = dict(_JIT, fastmath={"contract"})
+#: No fast-math flag anywhere: a reassociated sum or a fused multiply-add is the
+#: compiler's choice, which can differ between two compilations of the same source (a
+#: cached kernel and one compiled in the process gave tangents 1e-17 of their norm
+#: apart); the partial sums of :func:`_dot3` are in an order the source fixes.
 
 
 @numba.njit(**_JIT_INLINE)
@@ -240,10 +240,10 @@ def _outputs_pass(hb, nh, kn, two_r, open_tol):
         hb[H_STT * _CH + h] = b * sn
 
 
-@numba.njit(**_FAST_TANGENT)
+@numba.njit(**_JIT)
 def _tangent_pass(hb, nh, kn, kt, two_r):
     """The two derivatives of each hexagon's meso-stress (17): hexagon.hex_dir from a
-    zero start (one sub-step), then hexagon.stress_dir (fused multiply-adds allowed)."""
+    zero start (one sub-step), then hexagon.stress_dir."""
     for h in range(nh):
         l1 = hb[H_L1 * _CH + h]
         l2 = hb[H_L2 * _CH + h]
@@ -292,17 +292,40 @@ def _tangent_pass(hb, nh, kn, kt, two_r):
         hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
 
 
-@numba.njit(**_FAST_SUMS)
+@numba.njit(**_JIT_INLINE)
+def _dot3(mb, a, b, c, x, y, z, n):
+    """sum_i (mb[a + i] mb[x + i] + mb[b + i] mb[y + i] + mb[c + i] mb[z + i]) over the
+    chunk's lanes, as four partial sums of the lanes i = 0, 1, 2, 3 (mod 4) added
+    pairwise: an order fixed by the source (no reassociation is asked of the compiler,
+    whose choice could differ from one compilation to the next), which the compiler may
+    still pack into one vector."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    i = 0
+    while i + 4 <= n:
+        s0 += mb[a + i] * mb[x + i] + mb[b + i] * mb[y + i] + mb[c + i] * mb[z + i]
+        s1 += (mb[a + i + 1] * mb[x + i + 1] + mb[b + i + 1] * mb[y + i + 1]
+               + mb[c + i + 1] * mb[z + i + 1])
+        s2 += (mb[a + i + 2] * mb[x + i + 2] + mb[b + i + 2] * mb[y + i + 2]
+               + mb[c + i + 2] * mb[z + i + 2])
+        s3 += (mb[a + i + 3] * mb[x + i + 3] + mb[b + i + 3] * mb[y + i + 3]
+               + mb[c + i + 3] * mb[z + i + 3])
+        i += 4
+    while i < n:
+        s0 += mb[a + i] * mb[x + i] + mb[b + i] * mb[y + i] + mb[c + i] * mb[z + i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@numba.njit(**_JIT)
 def _sums(mb, n, sig, tan, with_tangent):
     """Add the chunk's terms of the average (16) and of its derivative to ``sig``, ``tan``
-    (vector partial sums: reassociation allowed here only)."""
+    (four partial sums per entry, in a fixed order: :func:`_dot3`)."""
     for j in range(6):
-        acc = 0.0
-        for i in range(n):
-            acc += (mb[(M_R + j) * CHUNK + i] * mb[M_S1 * CHUNK + i]
-                    + mb[(M_R + 6 + j) * CHUNK + i] * mb[M_S2 * CHUNK + i]
-                    + mb[(M_R + 12 + j) * CHUNK + i] * mb[M_S3 * CHUNK + i])
-        sig[j] += acc
+        sig[j] += _dot3(mb, (M_R + j) * CHUNK, (M_R + 6 + j) * CHUNK, (M_R + 12 + j) * CHUNK,
+                        M_S1 * CHUNK, M_S2 * CHUNK, M_S3 * CHUNK, n)
     if not with_tangent:
         return
     for q in range(6):
@@ -318,12 +341,9 @@ def _sums(mb, n, sig, tan, with_tangent):
                                               + mb[(M_G + 6) * CHUNK + i] * r2)
     for j in range(6):
         for q in range(6):
-            acc = 0.0
-            for i in range(n):
-                acc += (mb[(M_R + j) * CHUNK + i] * mb[(M_H + q) * CHUNK + i]
-                        + mb[(M_R + 6 + j) * CHUNK + i] * mb[(M_H + 6 + q) * CHUNK + i]
-                        + mb[(M_R + 12 + j) * CHUNK + i] * mb[(M_H + 12 + q) * CHUNK + i])
-            tan[j, q] += acc
+            tan[j, q] += _dot3(mb, (M_R + j) * CHUNK, (M_R + 6 + j) * CHUNK,
+                               (M_R + 12 + j) * CHUNK, (M_H + q) * CHUNK,
+                               (M_H + 6 + q) * CHUNK, (M_H + 12 + q) * CHUNK, n)
 
 
 @numba.njit(**_JIT_INLINE)
