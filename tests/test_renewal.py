@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from reference import h3d_reference as ref
+from tangent import central_differences
 
 from h3d_fenicsx.law import layout as K
 from h3d_fenicsx.law.h3d import H3DMaterial
@@ -156,16 +157,7 @@ def test_tangent_with_per_point_weights_against_central_differences(drained):
         # at h >= 3e-7 one contact of the unloading step changes regime within +-h
         # (column 2 then errs by 3e-4); at 1e-7 the error is round-off (below 3e-9)
         h = 1e-7
-        fd = np.zeros((6, 6))
-        for c in range(6):
-            out = []
-            for sign in (1.0, -1.0):
-                dd = d.copy()
-                dd[c] += sign * h
-                sp, s2 = np.zeros((1, 6)), np.empty_like(s)
-                mat.update(dd[None, :], s, sp, None, s2)
-                out.append(sp[0])
-            fd[:, c] = (out[0] - out[1]) / (2 * h)
+        fd = central_differences(mat, s, d, h)
         assert np.abs(tg[0] - fd).max() < 1e-7 * np.abs(tg[0]).max()
     assert mat.quantities(s1)["sliding_fraction"][0] == 0.0  # the last one was elastic
 

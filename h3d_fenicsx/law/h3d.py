@@ -104,10 +104,15 @@ class H3DMaterial(Material):
         #: kept after the meso-structures (``wofs`` their offset; 0 = the set's weights).
         self.renews = params.renewal == "turnover"
         self._wofs = _lay.weights_offset(k) if self.renews else 0
-        self.state_size = _lay.state_size(k, self.renews)
+        #: Volumetric mechanism: the mean overlap at the last renewal follows the
+        #: renewal block (``oofs`` its offset; 0 = off, the weights are removed at once).
+        self.rearranges = params.volumetric == "rearrangement"
+        self._oofs = _lay.overlap_offset(k) if self.rearranges else 0
+        self.state_size = _lay.state_size(k, self.renews, self.rearranges)
         self.state_layout = _lay.STATE_LAYOUT + (
             f"; renewal block: weights (K), strain at the last renewal ({_lay.N_REF})"
-            if self.renews else "")
+            if self.renews else "") + (
+            "; mean overlap at the last renewal (1)" if self.rearranges else "")
         self._rot = oset.mandel_rotations()
         #: Rows n n, t t, w w of each rotation, ``[K, 18]`` (the vectorised kernel's).
         self._rot3 = np.ascontiguousarray(self._rot[:, :3, :].reshape(k, 18))
@@ -189,12 +194,15 @@ class H3DMaterial(Material):
         t = tangent if with_tangent else self._dummy_tangent
         common = (self._rot, self._w, p.kn, p.kt, p.tan_phi_g, self._two_r, int(nsub),
                   with_tangent, self.event_mode)
+        if self.rearranges and not self._lanes:
+            raise ValueError(f"n_substeps = {nsub!r} is not allowed with volumetric = "
+                             f"{p.volumetric!r}: it must be 1")
         if self._lanes:
             kernel = (_lanes.update_kernel_lanes_threads if self.threads
                       else _lanes.update_kernel_lanes)
             kernel(deps, state0, stress, t, state1, self._rot3, self._w, p.kn, p.kt,
                    p.tan_phi_g, self._two_r, with_tangent, self.event_mode,
-                   p.buckling == "hexagon", self.event_tol, self._wofs)
+                   p.buckling == "hexagon", self.event_tol, self._wofs, self._oofs)
         else:
             kernel = _k.update_kernel_threads if self.threads else _k.update_kernel
             kernel(deps, state0, stress, t, state1, *common, p.localisation == "literal",
@@ -228,9 +236,9 @@ class H3DMaterial(Material):
         if state.ndim != 2 or state.shape[1] != self.state_size:
             raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
         out = np.empty((state.shape[0], 6))
-        if self._lanes:  # summed as the update sums it
+        if self._lanes or self.rearranges:  # summed as the update sums it
             _lanes.stress_kernel_lanes(state, self._rot3, self._w, self.params.kn,
-                                       self._two_r, out, self._wofs)
+                                       self._two_r, out, self._wofs, self._oofs)
         else:
             _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out,
                              self._wofs)
@@ -350,8 +358,12 @@ class H3DMaterial(Material):
             return 0
         _check_in_place(state, "renewed")
         p = self.params
+        # the mean overlap at the reference pressure: delta / 2 r_g = p / (kn / r_g)
+        dref = self._two_r * _renewal.P_REF / p.kn_over_r_g
         return int(_renewal.renewal_kernel(state, self._rot, self._w, self.orientations.size,
-                                     p.renewal_strain, p.renewal_load, self._two_r))
+                                           p.renewal_strain, p.renewal_load, self._two_r,
+                                           p.rearrangement_strain, p.critical_state_slope,
+                                           dref, self._oofs))
 
     def describe(self) -> dict:
         d = {"material": "h3d", **self.params.to_dict(), "alpha0": self.params.alpha0}

@@ -67,14 +67,23 @@ _CH = 2 * CHUNK  # hexagon lanes per chunk
 # Rows of the hexagon scratch (each _CH wide): inputs, then the solve, then the outputs.
 (H_L1, H_L2, H_D1, H_T1, H_EN, H_EV, H_S, H_C, H_DL1, H_DL2, H_X, H_DX, H_SN, H_CN, H_TN,
  H_TXC, H_RXC, H_SLIDE, H_XI, H_BAD, H_OPEN, H_SNN, H_STT, H_GNU, H_GNV, H_GTU, H_GTV,
- H_LANE) = range(28)
-_NH = 28
+ H_LANE, H_XU, H_XV, H_D2U, H_D2V) = range(32)
+_NH = 32
 # Rows of the meso scratch (each CHUNK wide).
 M_WA, M_WB, M_S1, M_S2, M_S3 = range(5)  # weights of the living hexagons, local stress
 M_G = 5     # 7 rows: g00 g01 g02 g10 g11 g20 g22 (weighted)
 M_R = 12    # 18 rows: the rotation rows R[a, j], a = 0..2 (n n, t t, w w), j = 0..5
 M_H = 30    # 18 rows: H[a, q] = (G R)[a, q]
-_NM = 48
+# Gradual buckling: g12 g21 (the coupling through the weakest contact), the weight's
+# derivative w dS/d delta_min, and d delta_min / d(E_n, E_t, E_w) of the meso-structure.
+M_G12, M_G21, M_SP, M_QN, M_QT, M_QW = range(48, 54)
+_NM = 54
+
+#: Gradual buckling (volumetric mechanism ``rearrangement``): the spread rho of the
+#: buckling thresholds of a meso-structure's population, as a fraction of the mean
+#: overlap (a constant of the mechanism, not a parameter: 0.1-0.6 remove the avalanches
+#: and leave the calibration unchanged, demos/report/volumetric.md).
+GRADUAL_SPREAD = 0.3
 
 #: No fast-math flag anywhere: a reassociated sum or a fused multiply-add is the
 #: compiler's choice, which can differ between two compilations of the same source (a
@@ -241,9 +250,10 @@ def _outputs_pass(hb, nh, kn, two_r, open_tol):
 
 
 @numba.njit(**_JIT)
-def _tangent_pass(hb, nh, kn, kt, two_r):
+def _tangent_pass(hb, nh, kn, kt, two_r, gradual):
     """The two derivatives of each hexagon's meso-stress (17): hexagon.hex_dir from a
-    zero start (one sub-step), then hexagon.stress_dir."""
+    zero start (one sub-step), then hexagon.stress_dir; with ``gradual`` also those of
+    the distances d1 and d2 (for the weight of gradual buckling)."""
     for h in range(nh):
         l1 = hb[H_L1 * _CH + h]
         l2 = hb[H_L2 * _CH + h]
@@ -290,6 +300,11 @@ def _tangent_pass(hb, nh, kn, kt, two_r):
                                + m2 * dd2v)
         hb[H_GTU * _CH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
         hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
+        if gradual:
+            hb[H_XU * _CH + h] = xu
+            hb[H_XV * _CH + h] = xv
+            hb[H_D2U * _CH + h] = dd2u
+            hb[H_D2V * _CH + h] = dd2v
 
 
 @numba.njit(**_JIT_INLINE)
@@ -320,7 +335,7 @@ def _dot3(mb, a, b, c, x, y, z, n):
 
 
 @numba.njit(**_JIT)
-def _sums(mb, n, sig, tan, with_tangent):
+def _sums(mb, n, sig, tan, with_tangent, gradual):
     """Add the chunk's terms of the average (16) and of its derivative to ``sig``, ``tan``
     (four partial sums per entry, in a fixed order: :func:`_dot3`)."""
     for j in range(6):
@@ -339,6 +354,12 @@ def _sums(mb, n, sig, tan, with_tangent):
                                              + mb[(M_G + 4) * CHUNK + i] * r1)
             mb[(M_H + 12 + q) * CHUNK + i] = (mb[(M_G + 5) * CHUNK + i] * r0
                                               + mb[(M_G + 6) * CHUNK + i] * r2)
+        if gradual:  # the couplings g12 (t with w) and g21 (w with t)
+            for i in range(n):
+                mb[(M_H + 6 + q) * CHUNK + i] += (mb[M_G12 * CHUNK + i]
+                                                  * mb[(M_R + 12 + q) * CHUNK + i])
+                mb[(M_H + 12 + q) * CHUNK + i] += (mb[M_G21 * CHUNK + i]
+                                                   * mb[(M_R + 6 + q) * CHUNK + i])
     for j in range(6):
         for q in range(6):
             tan[j, q] += _dot3(mb, (M_R + j) * CHUNK, (M_R + 6 + j) * CHUNK,
@@ -347,9 +368,10 @@ def _sums(mb, n, sig, tan, with_tangent):
 
 
 @numba.njit(**_JIT_INLINE)
-def _weighted_pass(hb, mb, m, with_tangent):
+def _weighted_pass(hb, mb, m, with_tangent, gradual):
     """The chunk's local meso-stress and its derivatives G, weighted by the weights of
-    the living hexagons (``M_WA``, ``M_WB``: 0 for a buckled one)."""
+    the living hexagons (``M_WA``, ``M_WB``: 0 for a buckled one); with ``gradual`` the
+    derivative of the weights too (:func:`_gradual_pass`)."""
     for i in range(m):
         b = CHUNK + i
         wa = mb[M_WA * CHUNK + i]
@@ -369,6 +391,79 @@ def _weighted_pass(hb, mb, m, with_tangent):
             mb[(M_G + 4) * CHUNK + i] = wa * hb[H_GTV * _CH + i]
             mb[(M_G + 5) * CHUNK + i] = wb * hb[H_GTU * _CH + b]
             mb[(M_G + 6) * CHUNK + i] = wb * hb[H_GTV * _CH + b]
+    if with_tangent and gradual:
+        for i in range(m):
+            b = CHUNK + i
+            sp = mb[M_SP * CHUNK + i]
+            ta = hb[H_STT * _CH + i] if mb[M_WA * CHUNK + i] > 0.0 else 0.0
+            tb = hb[H_STT * _CH + b] if mb[M_WB * CHUNK + i] > 0.0 else 0.0
+            sn = ((hb[H_SNN * _CH + i] if mb[M_WA * CHUNK + i] > 0.0 else 0.0)
+                  + (hb[H_SNN * _CH + b] if mb[M_WB * CHUNK + i] > 0.0 else 0.0))
+            qn = sp * mb[M_QN * CHUNK + i]
+            qt = sp * mb[M_QT * CHUNK + i]
+            qw = sp * mb[M_QW * CHUNK + i]
+            mb[M_G * CHUNK + i] += sn * qn
+            mb[(M_G + 1) * CHUNK + i] += sn * qt
+            mb[(M_G + 2) * CHUNK + i] += sn * qw
+            mb[(M_G + 3) * CHUNK + i] += ta * qn
+            mb[(M_G + 4) * CHUNK + i] += ta * qt
+            mb[M_G12 * CHUNK + i] = ta * qw
+            mb[(M_G + 5) * CHUNK + i] += tb * qn
+            mb[M_G21 * CHUNK + i] = tb * qt
+            mb[(M_G + 6) * CHUNK + i] += tb * qw
+
+
+@numba.njit(**_JIT_INLINE)
+def _gradual_pass(hb, mb, m, two_r, scale, with_tangent):
+    """Gradual buckling: each meso-structure's weight times S(x), x = delta_min / scale,
+    S = 3 x^2 - 2 x^3 on [0, 1] (0 below, 1 above), delta_min the smallest overlap of
+    its four contacts (eqs. 8, A2) and ``scale`` = rho times the mean overlap at the
+    last renewal (frozen over the step, so that the stress is a smooth function of the
+    increment). With the tangent: ``M_SP`` = w dS/d delta_min and ``M_QN..M_QW`` =
+    d delta_min / d(E_n, E_t, E_w) (compression +). A meso-structure with an opening
+    (or a hexagon at the geometric limit) weighs 0."""
+    for i in range(m):
+        b = CHUNK + i
+        wa = mb[M_WA * CHUNK + i]
+        wb = mb[M_WB * CHUNK + i]
+        mb[M_SP * CHUNK + i] = 0.0
+        if wa == 0.0 and wb == 0.0:
+            continue
+        dmin = math.inf
+        which = 0
+        bad = False
+        for j in range(4):
+            h = i if j < 2 else b
+            if (wa if j < 2 else wb) == 0.0:
+                continue
+            bad = bad or hb[H_OPEN * _CH + h] != 0.0
+            x = hb[H_X * _CH + h]
+            if j % 2 == 0:
+                dj = two_r - x  # contact 1 (3)
+            else:  # contact 2 (4), eq. (8) along n, formed as _outputs_pass forms it
+                dj = two_r - ((hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h])
+                              - 2.0 * x * hb[H_CN * _CH + h])
+            if dj < dmin:
+                dmin = dj
+                which = j
+        x = dmin / scale
+        if bad or x <= 0.0:
+            mb[M_WA * CHUNK + i] = 0.0
+            mb[M_WB * CHUNK + i] = 0.0
+            continue
+        if x >= 1.0:
+            continue
+        sx = x * x * (3.0 - 2.0 * x)
+        mb[M_WA * CHUNK + i] = wa * sx
+        mb[M_WB * CHUNK + i] = wb * sx
+        if with_tangent:
+            mb[M_SP * CHUNK + i] = max(wa, wb) * 6.0 * x * (1.0 - x) / scale
+            h = i if which < 2 else b
+            du = -hb[(H_XU if which % 2 == 0 else H_D2U) * _CH + h]
+            dv = -hb[(H_XV if which % 2 == 0 else H_D2V) * _CH + h]
+            mb[M_QN * CHUNK + i] = du
+            mb[M_QT * CHUNK + i] = dv if which < 2 else 0.0
+            mb[M_QW * CHUNK + i] = dv if which >= 2 else 0.0
 
 
 @numba.njit(**_JIT_INLINE)
@@ -460,12 +555,13 @@ def _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weight
 
 
 def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, mu, two_r,
-                  with_tangent, event_mode, hexagon_wise, event_tol, wofs):
+                  with_tangent, event_mode, hexagon_wise, event_tol, wofs, oofs):
     """One step of every point, normal projection, one sub-step.
 
     Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but ``rot3[K, 18]``: the
     first three rows of each Mandel rotation (``rot3[k, 6 a + j] = R_k[a, j]``), and no
-    ``nsub``/``literal``.
+    ``nsub``/``literal``; ``oofs``: 0, or the offset of the mean overlap at the last
+    renewal (volumetric mechanism: gradual buckling, :func:`_gradual_pass`).
     """
     n = deps.shape[0]
     nk = weights.shape[0]
@@ -485,6 +581,8 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
         for j in range(6):
             ec[j] = to_meso_sign(deps[p, j])  # sign conversion: entry
         copy_frame(state0, state1, p, nk)
+        scale = GRADUAL_SPREAD * state0[p, oofs] if oofs > 0 else 0.0
+        gradual = scale > 0.0  # (0 before the first renewal: removed at once)
         m = 0
         for k in range(nk):
             # a chunk is CHUNK living meso-structures (the buckled ones cost their byte)
@@ -500,11 +598,13 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
                 _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
                 _outputs_pass(hb, CHUNK + m, kn, two_r, open_tol)
                 if with_tangent:
-                    _tangent_pass(hb, CHUNK + m, kn, kt, two_r)
+                    _tangent_pass(hb, CHUNK + m, kn, kt, two_r, gradual)
                 _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights,
                               wofs, event_mode, hexagon_wise)
-                _weighted_pass(hb, mb, m, with_tangent)
-                _sums(mb, m, sig, tan, with_tangent)
+                if gradual:
+                    _gradual_pass(hb, mb, m, two_r, scale, with_tangent)
+                _weighted_pass(hb, mb, m, with_tangent, gradual)
+                _sums(mb, m, sig, tan, with_tangent, gradual)
                 m = 0
         finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
 
@@ -515,7 +615,7 @@ update_kernel_lanes_threads = numba.njit(parallel=True, **_JIT)(
 
 
 @numba.njit(**_JIT)
-def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs):
+def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
     """Stress (Mandel, tension positive) carried by ``state``, eqs. (17), (16), summed
     as :func:`update_kernel_lanes` sums it: the stress of a step's end state is the
     stress that step returned, to the bit (the angles from eq. 8 as the step formed
@@ -531,6 +631,7 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs):
     tan = np.zeros((6, 6))
     for p in range(n):
         sig = np.zeros(6)
+        scale = GRADUAL_SPREAD * state[p, oofs] if oofs > 0 else 0.0
         m = 0
         for k in range(nk):
             if (sb[p, so + k] & BUCKLED) != BUCKLED:
@@ -553,8 +654,10 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs):
                     wk = weights[k] if wofs == 0 else state[p, wofs + k]
                     mb[M_WA * CHUNK + i] = wk if alive[i] else 0.0
                     mb[M_WB * CHUNK + i] = wk if alive[CHUNK + i] else 0.0
-                _weighted_pass(hb, mb, m, False)
-                _sums(mb, m, sig, tan, False)
+                if scale > 0.0:
+                    _gradual_pass(hb, mb, m, two_r, scale, False)
+                _weighted_pass(hb, mb, m, False, False)
+                _sums(mb, m, sig, tan, False, False)
                 m = 0
         inv_vm = math.exp(state[p, 0]) / state[p, V0]
         for j in range(6):

@@ -13,7 +13,10 @@ status bytes apart:
 * the status of the K meso-structures, one byte each (bit flags below), in
   ``ceil(K / 8)`` doubles at ``NX + 7 K``;
 * with the renewal ``turnover`` a block follows: the per-point weights (K) and the
-  total strain at the last renewal (6).
+  total strain at the last renewal (6); with the volumetric mechanism
+  ``rearrangement``, one more double: the mean contact overlap of the living
+  meso-structures at the last renewal (the scale of gradual buckling, 0 before the
+  first renewal).
 
 Derived, never stored (they hold by construction): ``sin(alpha_A) = l2 / (2 d1)``,
 ``cos(alpha_A) = sqrt(1 - sin^2)`` (eq. 8 across n), ``d2 = l1 - 2 d1 cos(alpha_A)``
@@ -46,6 +49,9 @@ BUCKLED = BUCKLED_A | BUCKLED_B
 #: Per-point doubles of the renewal block after the status: the weights (K), then the
 #: total strain at the last renewal (6, Mandel, tension positive).
 N_REF = 6
+#: Per-point doubles of the volumetric mechanism after the renewal block: the mean
+#: overlap at the last renewal.
+N_VOL = 1
 #: Version of the layout (checkpoints record it and refuse another).
 STATE_LAYOUT = ("h3d-v3: NX=9 (eps_v, strain, e0, V0), K records of 7 "
                 "(l1 l2 l3 d1 T1 d3 T3), status bytes (K)")
@@ -68,9 +74,15 @@ def weights_offset(k: int) -> int:
     return status_offset(k) + status_doubles(k)
 
 
-def state_size(k: int, renews: bool) -> int:
-    """Doubles per point for K meso-structures (with or without the renewal block)."""
-    return weights_offset(k) + ((k + N_REF) if renews else 0)
+def state_size(k: int, renews: bool, volumetric: bool = False) -> int:
+    """Doubles per point for K meso-structures (with or without the renewal block and
+    the volumetric mechanism's double)."""
+    return weights_offset(k) + ((k + N_REF) if renews else 0) + (N_VOL if volumetric else 0)
+
+
+def overlap_offset(k: int) -> int:
+    """Offset of the volumetric mechanism's mean overlap (after the renewal block)."""
+    return weights_offset(k) + k + N_REF
 
 
 def field(state: np.ndarray, k: int, f: int) -> np.ndarray:

@@ -31,6 +31,11 @@ RENEWALS = ("none", "turnover")
 #: ``renewal = "none"``, so that the published law's parameter dict (and every key
 #: derived from it: restart keys, calibration reports) is unchanged.
 RENEWAL_FIELDS = {"renewal": "none", "renewal_strain": 0.04, "renewal_load": 1.0}
+#: Volumetric mechanisms (with ``turnover``): ``none`` is ``turnover`` alone.
+VOLUMETRICS = ("none", "rearrangement")
+#: Parameters of the volumetric mechanism, left out of ``to_dict`` while it is ``none``.
+VOLUMETRIC_FIELDS = {"volumetric": "none", "rearrangement_strain": 3.5,
+                     "critical_state_slope": 0.0}
 
 #: Opening-angle domain on which eq. (20) is a bijection (H3D-NOTES §3). The lower
 #: limit is the no-overlap limit of grain 2 against grains 7 and 10; the upper one
@@ -168,6 +173,19 @@ class H3DParameters:
         renewal_load: chi, the contact load of a reborn meso-structure (in an
             orientation whose population had buckled) as a fraction of the mean overlap
             of the living contacts, in [0, 1]; used by ``turnover`` only.
+        volumetric: ``"none"`` (default) or ``"rearrangement"`` (needs ``turnover``,
+            the normal projection and one sub-step): compression rearranges the
+            meso-structures (they are renewed by the compressive volumetric strain as
+            well, by unloaded newcomers, the more the looser the packing), the
+            newcomers of every renewal are born looser the higher the force level, and
+            a meso-structure's weight is removed over a range of its weakest contact's
+            overlap instead of at once (``demos/report/volumetric.md``).
+        rearrangement_strain: gamma_v, the compression over which a force chain
+            rearranges, in units of the network's elastic strain (mean overlap / 2 r_g),
+            in [0.1, 100]; used by ``rearrangement`` only.
+        critical_state_slope: lambda_r, the change of the newcomers' void ratio per unit
+            of ln(mean overlap / its value at 100 kPa), in [0, 0.2]: how much the
+            critical state line falls with ln p; used by ``rearrangement`` only.
         alpha0: Initial opening angle (deg), derived.
     """
 
@@ -184,6 +202,9 @@ class H3DParameters:
     renewal: str = "none"
     renewal_strain: float = 0.04
     renewal_load: float = 1.0
+    volumetric: str = "none"
+    rearrangement_strain: float = 3.5
+    critical_state_slope: float = 0.0
     alpha0: float = dataclasses.field(init=False)
 
     def __post_init__(self):
@@ -260,10 +281,34 @@ class H3DParameters:
             raise ValueError(f"renewal = {self.renewal!r} needs buckling = 'meso' (what is "
                              "regained is a whole meso-structure), not "
                              f"{self.buckling!r}")
+        gam_v, lam = self._check_volumetric()
         for name, value in (("kn", kn), ("kt", kt), ("kt_over_kn", ratio), ("phi_g", phi),
                             ("r_g", r_g), ("e0", e0), ("alpha0", alpha0),
-                            ("renewal_strain", gamma), ("renewal_load", chi)):
+                            ("renewal_strain", gamma), ("renewal_load", chi),
+                            ("rearrangement_strain", gam_v), ("critical_state_slope", lam)):
             object.__setattr__(self, name, value)
+
+    def _check_volumetric(self) -> tuple[float, float]:
+        if self.volumetric not in VOLUMETRICS:
+            raise ValueError(f"volumetric = {self.volumetric!r} is not allowed: it must be one "
+                             f"of {', '.join(VOLUMETRICS)}")
+        gam_v = _check_finite("rearrangement_strain", self.rearrangement_strain, "")
+        if not (0.1 <= gam_v <= 100.0):
+            raise ValueError(f"rearrangement_strain = {self.rearrangement_strain!r} is not "
+                             "allowed: it must be in [0.1, 100] (units of the network's "
+                             "elastic strain)")
+        lam = _check_finite("critical_state_slope", self.critical_state_slope, "")
+        if not (0.0 <= lam <= 0.2):
+            raise ValueError(f"critical_state_slope = {self.critical_state_slope!r} is not "
+                             "allowed: it must be in [0, 0.2] (a change of void ratio per "
+                             "unit of ln p)")
+        if self.volumetric != "none":
+            needs = (("renewal", "turnover"), ("localisation", "normal"), ("substeps", 1))
+            for name, value in needs:
+                if getattr(self, name) != value:
+                    raise ValueError(f"volumetric = {self.volumetric!r} needs {name} = "
+                                     f"{value!r}, not {getattr(self, name)!r}")
+        return gam_v, lam
 
     # -- derived quantities ------------------------------------------------------------
     @property
@@ -341,10 +386,13 @@ class H3DParameters:
 
     def to_dict(self) -> dict:
         """The inputs as a plain dict (``alpha0`` excluded: it is derived; the renewal
-        parameters only with a renewal, see :data:`RENEWAL_FIELDS`)."""
+        and volumetric parameters only when switched on, see :data:`RENEWAL_FIELDS` and
+        :data:`VOLUMETRIC_FIELDS`)."""
         keys = _input_fields()
         if self.renewal == "none":
             keys = tuple(k for k in keys if k not in RENEWAL_FIELDS)
+        if self.volumetric == "none":
+            keys = tuple(k for k in keys if k not in VOLUMETRIC_FIELDS)
         return {k: getattr(self, k) for k in keys}
 
 
@@ -399,6 +447,12 @@ _CLI = (
      "turnover: deviatoric strain over which meso-structures are renewed (gamma_t)"),
     ("--renewal-load", "renewal_load", float,
      "turnover: load of a reborn meso-structure, fraction of the mean overlap (chi)"),
+    ("--volumetric", "volumetric", str, "volumetric mechanism (with turnover): none | "
+     "rearrangement"),
+    ("--rearrangement-strain", "rearrangement_strain", float,
+     "rearrangement: compression over which a chain rearranges, in elastic strains (gamma_v)"),
+    ("--critical-state-slope", "critical_state_slope", float,
+     "rearrangement: newcomers' void ratio change per unit ln(force level) (lambda_r)"),
 )
 
 

@@ -16,7 +16,8 @@ import numpy as np
 from h3d_fenicsx.law.kernel import _JIT, _JIT_INLINE, _sofs, store, to_meso_sign
 from h3d_fenicsx.law.layout import BUCKLED_A, D1, D3, E0, L1, L2, L3, N_REF, NFIELDS, NX, T1, T3
 
-__all__ = ["ISOTROPIC_ROUND_OFF", "N_REF", "alpha_of_void_ratio", "renewal_kernel"]
+__all__ = ["DENSITY_EXPONENT", "E_DENSEST", "ISOTROPIC_ROUND_OFF", "N_REF", "P_REF",
+           "alpha_of_void_ratio", "renewal_kernel"]
 
 #: An increment whose deviator is below this times its mean normal strain is isotropic
 #: (its deviator is round-off): it renews nothing. The material-point driver's isotropic
@@ -26,8 +27,16 @@ ISOTROPIC_ROUND_OFF = 1e-10
 # Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
 _ALPHA_LO = math.radians(45.0)
 _ALPHA_HI = math.acos((math.sqrt(7.0 / 3.0) - 1.0) / 2.0)
-#: Per-point doubles of the renewal block after the meso-structures: the weights (K),
-#: then the total strain at the last renewal (6, Mandel, tension positive).
+#: The densest void ratio of eq. (20) (alpha = 45 deg): rearrangement needs free volume
+#: above it.
+_C45 = math.cos(math.radians(45.0))
+E_DENSEST = (-4.0 * _C45 ** 3 - 6.0 * _C45 ** 2 + 4.0 * _C45 + 6.0) / math.pi - 1.0
+#: Exponent m of the free-volume factor of rearrangement (fitted 0.665 twice in the
+#: prototype; fixed, not a parameter).
+DENSITY_EXPONENT = 2.0 / 3.0
+#: Reference pressure of the critical state slope (Pa): the newcomers' void ratio is not
+#: shifted at the mean overlap ``2 r_g P_REF / (kn / r_g)``.
+P_REF = 100e3
 
 
 @numba.njit(**_JIT_INLINE)
@@ -67,7 +76,7 @@ def _fresh(s, c, delta, two_r):
 
 
 @numba.njit(**_JIT)
-def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
+def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs):
     """Renewal ``turnover``, applied in place once per committed load step.
 
     The drive is the strain increment since the last renewal, ``de`` (compression
@@ -89,8 +98,25 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
       T1, T3 are mixed, ``(1 - f) x + f x_fresh`` (T_fresh = 0), sin/cos follow from
       eq. (8), d1, d3 (the overlaps) are kept; the next step restores (9c).
 
-    Weights stay positive and ``sum w_k + P = 1``. Returns the number of points renewed
-    (a non-zero deviatoric drive); the caller re-equilibrates them.
+    Weights stay positive and ``sum w_k + P = 1``.
+
+    The volumetric mechanism ``rearrangement`` (``oofs > 0``, the offset of the stored
+    mean overlap; ``demos/report/volumetric.md``) adds two things:
+
+    * rearrangement under compression: in every living meso-structure a further
+      fraction ``f_v = min(1, <d eps_v>_+ / (gam_v eps_el) ((e - e_45) / (1 - e_45))^m)``
+      of its population (at most ``1 - f``) is replaced by unloaded newcomers (overlap
+      0, T = 0), with ``eps_el = delta_bar / 2 r_g`` the network's elastic strain,
+      e_45 the densest void ratio of eq. (20) and ``m = DENSITY_EXPONENT``; so an
+      isotropic or oedometric compression is partly plastic and unloading stays
+      elastic;
+    * the newcomers of every renewal are formed at the opening angle of
+      ``e + lam ln(delta_bar / dref)`` instead of e (``dref``: the mean overlap at
+      100 kPa), which makes the critical state line fall with ln p;
+
+    and stores ``delta_bar`` after the renewal at ``oofs``, the scale of the gradual
+    buckling of the next steps (:mod:`h3d_fenicsx.law.kernel_lanes`). Returns the number
+    of points renewed (a non-zero drive); the caller re-equilibrates them.
     """
     n = state.shape[0]
     so = _sofs(nk)
@@ -112,14 +138,24 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
             dd += dev[j] * dev[j]
         deq = math.sqrt(2.0 / 3.0 * dd)
         if not deq > ISOTROPIC_ROUND_OFF * abs(tr3):
-            continue  # no deviator (below it: round-off of an isotropic increment)
-        total += 1
+            deq = 0.0  # no deviator (below it: round-off of an isotropic increment)
         e = (1.0 + state[p, E0]) * math.exp(-state[p, 0]) - 1.0
+        dbar = _mean_overlap(state, sbv, p, so, wofs, nk, two_r)
+        fv = 0.0
+        if oofs > 0 and tr3 > 0.0 and dbar > 0.0:
+            free = max((e - E_DENSEST) / (1.0 - E_DENSEST), 0.0)
+            fv = min(1.0, 3.0 * tr3 * two_r / (gam_v * dbar) * free ** DENSITY_EXPONENT)
+        if deq == 0.0 and fv == 0.0:
+            if oofs > 0:
+                state[p, oofs] = dbar
+            continue
+        total += 1
+        if oofs > 0 and lam != 0.0 and dbar > 0.0:
+            e += lam * math.log(dbar / dref)  # newcomers looser under a higher force level
         alpha = alpha_of_void_ratio(e)
         s_new = math.sin(alpha)
         c_new = math.cos(alpha)
         living = 0.0
-        acc = 0.0
         gsum = 0.0
         for k in range(nk):
             gk = 0.0
@@ -129,12 +165,8 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
             if gk > 0.0:
                 gsum += w0[k] * gk
             if (sbv[p, so + k] & BUCKLED_A) == 0:  # meso buckling: both or none
-                wk = state[p, wofs + k]
-                living += wk
-                acc += wk * ((two_r - state[p, NX + NFIELDS * k + D1])
-                             + (two_r - state[p, NX + NFIELDS * k + D3]))
+                living += state[p, wofs + k]
         pool = max(1.0 - living, 0.0)
-        dbar = 0.5 * acc / living if living > 0.0 else 0.0
         rate = min(1.0, deq / gamma)
         gain = pool * rate if gsum > 0.0 else 0.0
         for k in range(nk):
@@ -152,17 +184,45 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r):
             d3 = state[p, NX + NFIELDS * k + D3]
             la1, la2, _ = _fresh(s_new, c_new, two_r - d1, two_r)
             lb1, lb3, _ = _fresh(s_new, c_new, two_r - d3, two_r)
-            l1 = (1.0 - f) * state[p, NX + NFIELDS * k + L1] + f * 0.5 * (la1 + lb1)
-            l2 = (1.0 - f) * state[p, NX + NFIELDS * k + L2] + f * la2
-            l3 = (1.0 - f) * state[p, NX + NFIELDS * k + L3] + f * lb3
+            b = NX + NFIELDS * k
+            l1 = (1.0 - f) * state[p, b + L1] + f * 0.5 * (la1 + lb1)
+            l2 = (1.0 - f) * state[p, b + L2] + f * la2
+            l3 = (1.0 - f) * state[p, b + L3] + f * lb3
+            t1 = (1.0 - f) * state[p, b + T1]
+            t3 = (1.0 - f) * state[p, b + T3]
+            fr = min(fv, 1.0 - f)
+            if fr > 0.0:  # rearrangement: unloaded newcomers (overlap 0, T = 0)
+                ua1, ua2, _ = _fresh(s_new, c_new, 0.0, two_r)
+                l1 += fr * (ua1 - state[p, b + L1])
+                l2 += fr * (ua2 - state[p, b + L2])
+                l3 += fr * (ua2 - state[p, b + L3])
+                t1 -= fr * state[p, b + T1]
+                t3 -= fr * state[p, b + T3]
+                d1 = (1.0 - fr) * d1 + fr * two_r
+                d3 = (1.0 - fr) * d3 + fr * two_r
             # eq. (8) across n: sin(alpha) = l2 / (2 d1) stays below 1 (the mixture of
             # two admissible hexagons may cross it by a hair)
             l2 = min(l2, 1.999998 * d1)
             l3 = min(l3, 1.999998 * d3)
-            b = NX + NFIELDS * k
-            store(state, sbv, p, k, nk, so, l1, l2, l3, d1, (1.0 - f) * state[p, b + T1],
-                  d3, (1.0 - f) * state[p, b + T3], st)
+            store(state, sbv, p, k, nk, so, l1, l2, l3, d1, t1, d3, t3, st)
             state[p, wofs + k] = wk + dw
+        if oofs > 0:
+            state[p, oofs] = _mean_overlap(state, sbv, p, so, wofs, nk, two_r)
     return total
+
+
+@numba.njit(**_JIT_INLINE)
+def _mean_overlap(state, sbv, p, so, wofs, nk, two_r):
+    """delta_bar: the weighted mean overlap of contacts 1 and 3 of the living
+    meso-structures of point p (0 if none lives)."""
+    living = 0.0
+    acc = 0.0
+    for k in range(nk):
+        if (sbv[p, so + k] & BUCKLED_A) == 0:
+            wk = state[p, wofs + k]
+            living += wk
+            acc += wk * ((two_r - state[p, NX + NFIELDS * k + D1])
+                         + (two_r - state[p, NX + NFIELDS * k + D3]))
+    return 0.5 * acc / living if living > 0.0 else 0.0
 
 

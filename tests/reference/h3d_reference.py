@@ -45,6 +45,16 @@ H3D-NOTES; everything compression positive):
   by fresh hexagons F(alpha(e), its own overlaps): l1, l2, l3, T1, T3 mixed linearly, d1,
   d3 kept, the angles from (8); then the lateral stress is restored and the events that
   brings are committed;
+* the volumetric mechanism ``rearrangement`` (with ``turnover``; definition: the
+  package's report ``demos/report/volumetric.md`` and the prototype of
+  ``prototypes/volumetric/README.md``): (b) in the renewal, a further fraction
+  ``f_v = min(1, <tr de>_+ / (gamma_v delta_bar / 2 r) ((e - e_45) / (1 - e_45))^(2/3))``
+  (at most 1 - f) of every living population is replaced by unloaded fresh hexagons
+  F(alpha, 0), d1 and d3 mixed too; (d) the fresh hexagons of every renewal are formed at
+  alpha(e + lambda ln(delta_bar / delta_ref)), delta_ref = 2 r 100 kPa r / kn; (c) in the
+  stress (16) each living weight is multiplied by S(x) = 3x^2 - 2x^3 (clipped to [0, 1]),
+  x = (smallest overlap of the four contacts) / (0.3 delta_r), delta_r the mean overlap
+  stored at the last renewal (no factor before the first), and a flagged one weighs 0;
 * drivers: isotropic compression to p0 in equal stress increments (strain a = b), and
   drained compression (axial increment imposed, the two lateral strains equal and their
   mean stress held at p0 by a bracketed root find), the two drivers the package's
@@ -127,6 +137,9 @@ class Law:
     renewal: bool = False  #: the renewal ``turnover``
     gamma_t: float = 0.04  #: renewal_strain
     chi: float = 1.0  #: renewal_load
+    rearrangement: bool = False  #: the volumetric mechanism ``rearrangement``
+    gamma_v: float = 3.5  #: rearrangement_strain
+    lam: float = 0.0  #: critical_state_slope
 
     @property
     def mu(self) -> float:
@@ -167,6 +180,7 @@ class Point:
     w: np.ndarray
     strain: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     ref: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    overlap_r: float = 0.0  #: mean overlap at the last renewal (``rearrangement``)
 
     @property
     def eps_v(self) -> float:
@@ -174,7 +188,8 @@ class Point:
 
     def copy(self) -> Point:
         return Point(*(np.array(getattr(self, f)) for f in (
-            "branch", "d", "alpha", "T", "buckled", "flagged", "w", "strain", "ref")))
+            "branch", "d", "alpha", "T", "buckled", "flagged", "w", "strain", "ref")),
+            overlap_r=self.overlap_r)
 
 
 def initial_point(law: Law) -> Point:
@@ -287,7 +302,13 @@ def stress(law: Law, pt: Point) -> np.ndarray:
     live = ~pt.buckled
     nn, tt = hexagon_stress(pt.branch[:, [0, 0]], pt.d, pt.alpha, pt.T, law)
     local = np.stack([nn.sum(axis=1), tt[:, 0], tt[:, 1]], axis=1)  # sigma_nn, tt, ww
-    local = np.where(live[:, None], local, 0.0) * pt.w[:, None]
+    w = pt.w
+    if law.rearrangement and pt.overlap_r > 0.0:  # gradual buckling
+        d2 = pt.branch[:, [0, 0]] - 2.0 * pt.d * np.cos(pt.alpha)
+        smallest = np.minimum((law.two_r - pt.d).min(axis=1), (law.two_r - d2).min(axis=1))
+        x = np.clip(smallest / (0.3 * pt.overlap_r), 0.0, 1.0)
+        w = np.where(pt.flagged, 0.0, w * x * x * (3.0 - 2.0 * x))
+    local = np.where(live[:, None], local, 0.0) * w[:, None]
     p = law.rotations
     sig = np.einsum("ki,kia,kib->ab", local, p, p)
     if law.axisymmetric:  # the ring of copies about x1: lateral mean, no shear
@@ -334,16 +355,28 @@ def renew(law: Law, pt: Point) -> bool:
     pt.ref = pt.strain.copy()
     dev = de - np.trace(de) / 3.0 * np.eye(3)
     deq = math.sqrt(2.0 / 3.0 * float(np.sum(dev * dev)))
-    if not deq > 1e-12 * abs(np.trace(de) / 3.0):
-        return False  # isotropic (to round-off): nothing regained
-    alpha = alpha_of_void_ratio(void_ratio(law, pt))
-    n = law.rotations[:, 0, :]
-    g = np.einsum("ka,ab,kb->k", n, dev, n)
+    if not deq > 1e-10 * abs(np.trace(de) / 3.0):
+        deq = 0.0  # isotropic (to round-off): nothing regained
     live = ~pt.buckled
     living = pt.w[live].sum()
-    pool = max(1.0 - living, 0.0)
     overlap = law.two_r - pt.d  # contacts 1 and 3
     dbar = float((pt.w[live, None] * overlap[live]).sum() / (2.0 * living)) if living > 0 else 0.0
+    e = void_ratio(law, pt)
+    fv = 0.0
+    if law.rearrangement and np.trace(de) > 0.0 and dbar > 0.0:
+        e45 = void_ratio_of_alpha(math.radians(45.0))
+        free = max((e - e45) / (1.0 - e45), 0.0)
+        fv = min(1.0, float(np.trace(de)) * law.two_r / (law.gamma_v * dbar) * free ** (2 / 3))
+    if deq == 0.0 and fv == 0.0:
+        if law.rearrangement:
+            pt.overlap_r = dbar
+        return False  # nothing renewed
+    if law.rearrangement and dbar > 0.0:
+        e += law.lam * math.log(dbar / (law.two_r * 100e3 * law.r_g / law.kn))
+    alpha = alpha_of_void_ratio(e)
+    n = law.rotations[:, 0, :]
+    g = np.einsum("ka,ab,kb->k", n, dev, n)
+    pool = max(1.0 - living, 0.0)
     gpos = np.where(g > 0.0, g, 0.0)
     gsum = float(law.weights @ gpos)
     gain = pool * min(1.0, deq / law.gamma_t) if gsum > 0.0 else 0.0
@@ -360,11 +393,18 @@ def renew(law: Law, pt: Point) -> bool:
     fl = fresh_hexagon(alpha, overlap[live], law.two_r)  # arrays [n_live, 2]
     l_old = pt.branch[live]
     l_new = np.column_stack([fl[0].mean(axis=1), fl[1][:, 0], fl[1][:, 1]])
-    pt.branch[live] = (1.0 - f) * l_old + f * l_new
-    d = pt.d[live]
+    fr = np.minimum(fv, 1.0 - f)  # rearrangement: unloaded fresh hexagons
+    lu, pu, du = fresh_hexagon(alpha, 0.0, law.two_r)
+    pt.branch[live] = (1.0 - f - fr) * l_old + f * l_new + fr * np.array([lu, pu, pu])
+    d = (1.0 - fr) * pt.d[live] + fr * du
+    pt.d[live] = d
     pt.alpha[live] = np.arcsin(np.minimum(0.5 * pt.branch[live][:, 1:] / d, 0.999999))
-    pt.T[live] = (1.0 - f) * pt.T[live]
+    pt.T[live] = (1.0 - f - fr) * pt.T[live]
     pt.w[live] = pt.w[live] + dw[live]
+    if law.rearrangement:
+        live = ~pt.buckled
+        pt.overlap_r = float((pt.w[live, None] * (law.two_r - pt.d[live])).sum()
+                             / (2.0 * pt.w[live].sum()))
     return True
 
 
