@@ -7,7 +7,7 @@ Generates, under ``tests/regression/data/curves/``:
   driver (``isotropic_then_drained``'s two stages: isotropic compression to p0 in 20
   stress increments, then drained triaxial to 25 % axial strain at d_eps_a = 1e-3) for
   the default parameters (e0 0.53 and 0.63, the default orientation set) and for
-  ``h3d_fenicsx/data/karlsruhe-fine-sand.toml`` (e0 0.75 and 0.95, its own set), at
+  ``h3d_fenicsx/data/karlsruhe-fine-sand-turnover.toml`` (e0 0.75 and 0.95, its own set), at
   p0 = 50, 200 and 400 kPa;
 * ``perturbed.npz``: for each curve, ``N_PERTURBED`` runs from the same state at p0 with
   every floating-point field of its meso-structures multiplied by (1 + 1e-15 u),
@@ -47,7 +47,7 @@ from h3d_fenicsx.point import (
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "data" / "curves"
-KARLSRUHE = HERE.parents[1] / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand.toml"
+KARLSRUHE = HERE.parents[1] / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand-turnover.toml"
 PRESSURES = (50e3, 200e3, 400e3)
 EPS_A_MAX, D_EPS, N_ISO = 0.25, 1e-3, 20
 N_PERTURBED = 3

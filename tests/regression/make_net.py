@@ -65,7 +65,7 @@ OUT = Path(__file__).resolve().parent / "data" / "net.npz"
 #: Nearest distance to a threshold of a point inside its band (module doc).
 INSIDE_MIN = 1e-10
 REPO = Path(__file__).resolve().parents[2]
-KARLSRUHE = REPO / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand.toml"
+KARLSRUHE = REPO / "h3d_fenicsx" / "data" / "karlsruhe-fine-sand-turnover.toml"
 SEED = 22
 N_PARAMS = 32
 N_GENERIC = 4500
