@@ -326,3 +326,25 @@ def test_benchmark_kernel_json_keys_and_ratios():
         ratio = out[f"{label}_floor"] / out[f"{label}_stress"]
         assert out[f"{label}_floor_ratio"] == pytest.approx(ratio, rel=2e-3)
         assert out[f"{label}_floor_ratio"] > 1.0  # the kernel does more than its divisions
+
+
+def test_volumetric_benchmark_prints_both_laws_and_their_ratio(capsys):
+    """The cost of the volumetric mechanism against turnover alone, on the same states:
+    every figure positive and each ratio the quotient of its two times."""
+    bench = _load("benchmark_volumetric")
+    assert bench.main(["--points", "2", "--repeat", "1", "--json",
+                       "--orientations", "axisym:4x4"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for name in ("isotropic_stress", "loose_tangent", "dense_renewal"):
+        ns = out[f"{name}_ns"]
+        assert ns["rearrangement"] > 0 and ns["turnover"] > 0
+        assert out[f"{name}_ratio"] == pytest.approx(ns["rearrangement"] / ns["turnover"],
+                                                     rel=2e-2)
+
+
+def test_volumetric_benchmark_refuses_a_law_without_the_mechanism(capsys):
+    bench = _load("benchmark_volumetric")
+    assert bench.main(["--volumetric", "none"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["benchmark_volumetric: volumetric = 'none' is not allowed here: this "
+                   "benchmark needs 'rearrangement'"]

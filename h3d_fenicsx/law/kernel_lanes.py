@@ -67,8 +67,8 @@ _CH = 2 * CHUNK  # hexagon lanes per chunk
 # Rows of the hexagon scratch (each _CH wide): inputs, then the solve, then the outputs.
 (H_L1, H_L2, H_D1, H_T1, H_EN, H_EV, H_S, H_C, H_DL1, H_DL2, H_X, H_DX, H_SN, H_CN, H_TN,
  H_TXC, H_RXC, H_SLIDE, H_XI, H_BAD, H_OPEN, H_SNN, H_STT, H_GNU, H_GNV, H_GTU, H_GTV,
- H_LANE, H_XU, H_XV, H_D2U, H_D2V) = range(32)
-_NH = 32
+ H_LANE, H_XU, H_XV, H_D2U, H_D2V, H_DMIN, H_W2) = range(34)
+_NH = 34
 # Rows of the meso scratch (each CHUNK wide).
 M_WA, M_WB, M_S1, M_S2, M_S3 = range(5)  # weights of the living hexagons, local stress
 M_G = 5     # 7 rows: g00 g01 g02 g10 g11 g20 g22 (weighted)
@@ -421,50 +421,40 @@ def _gradual_pass(hb, mb, m, two_r, scale, with_tangent):
     last renewal (frozen over the step, so that the stress is a smooth function of the
     increment). With the tangent: ``M_SP`` = w dS/d delta_min and ``M_QN..M_QW`` =
     d delta_min / d(E_n, E_t, E_w) (compression +). A meso-structure with an opening
-    (or a hexagon at the geometric limit) weighs 0."""
+    (or a hexagon at the geometric limit) weighs 0. Branch-free passes (selects), so
+    that they vectorise like the others."""
+    inv = 1.0 / scale
+    for h in range(CHUNK + m):  # per hexagon: its weaker contact (ties: contact 1)
+        x = hb[H_X * _CH + h]
+        o1 = two_r - x
+        # contact 2 (4), eq. (8) along n, formed as _outputs_pass forms it
+        o2 = two_r - ((hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]) - 2.0 * x * hb[H_CN * _CH + h])
+        hb[H_DMIN * _CH + h] = min(o1, o2)
+        hb[H_W2 * _CH + h] = 1.0 if o2 < o1 else 0.0
     for i in range(m):
         b = CHUNK + i
         wa = mb[M_WA * CHUNK + i]
         wb = mb[M_WB * CHUNK + i]
-        mb[M_SP * CHUNK + i] = 0.0
-        if wa == 0.0 and wb == 0.0:
-            continue
-        dmin = math.inf
-        which = 0
-        bad = False
-        for j in range(4):
-            h = i if j < 2 else b
-            if (wa if j < 2 else wb) == 0.0:
-                continue
-            bad = bad or hb[H_OPEN * _CH + h] != 0.0
-            x = hb[H_X * _CH + h]
-            if j % 2 == 0:
-                dj = two_r - x  # contact 1 (3)
-            else:  # contact 2 (4), eq. (8) along n, formed as _outputs_pass forms it
-                dj = two_r - ((hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h])
-                              - 2.0 * x * hb[H_CN * _CH + h])
-            if dj < dmin:
-                dmin = dj
-                which = j
-        x = dmin / scale
-        if bad or x <= 0.0:
-            mb[M_WA * CHUNK + i] = 0.0
-            mb[M_WB * CHUNK + i] = 0.0
-            continue
-        if x >= 1.0:
-            continue
-        sx = x * x * (3.0 - 2.0 * x)
+        da = hb[H_DMIN * _CH + i] if wa > 0.0 else math.inf
+        db = hb[H_DMIN * _CH + b] if wb > 0.0 else math.inf
+        bad = ((wa > 0.0) & (hb[H_OPEN * _CH + i] != 0.0)) | (
+            (wb > 0.0) & (hb[H_OPEN * _CH + b] != 0.0))
+        xc = min(max(min(da, db) * inv, 0.0), 1.0)
+        sx = 0.0 if bad else xc * xc * (3.0 - 2.0 * xc)
         mb[M_WA * CHUNK + i] = wa * sx
         mb[M_WB * CHUNK + i] = wb * sx
-        if with_tangent:
-            mb[M_SP * CHUNK + i] = max(wa, wb) * 6.0 * x * (1.0 - x) / scale
-            h = i if which < 2 else b
-            du = -hb[(H_XU if which % 2 == 0 else H_D2U) * _CH + h]
-            dv = -hb[(H_XV if which % 2 == 0 else H_D2V) * _CH + h]
-            mb[M_QN * CHUNK + i] = du
-            mb[M_QT * CHUNK + i] = dv if which < 2 else 0.0
-            mb[M_QW * CHUNK + i] = dv if which >= 2 else 0.0
-
+        if with_tangent:  # 6 x (1 - x) vanishes outside (0, 1)
+            mb[M_SP * CHUNK + i] = 0.0 if bad else max(wa, wb) * 6.0 * xc * (1.0 - xc) * inv
+            two_a = hb[H_W2 * _CH + i] != 0.0
+            two_b = hb[H_W2 * _CH + b] != 0.0
+            ua = -(hb[H_D2U * _CH + i] if two_a else hb[H_XU * _CH + i])
+            va = -(hb[H_D2V * _CH + i] if two_a else hb[H_XV * _CH + i])
+            ub = -(hb[H_D2U * _CH + b] if two_b else hb[H_XU * _CH + b])
+            vb = -(hb[H_D2V * _CH + b] if two_b else hb[H_XV * _CH + b])
+            in_b = db < da  # (ties: hexagon A)
+            mb[M_QN * CHUNK + i] = ub if in_b else ua
+            mb[M_QT * CHUNK + i] = 0.0 if in_b else va
+            mb[M_QW * CHUNK + i] = vb if in_b else 0.0
 
 @numba.njit(**_JIT_INLINE)
 def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):

@@ -139,23 +139,11 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
         deq = math.sqrt(2.0 / 3.0 * dd)
         if not deq > ISOTROPIC_ROUND_OFF * abs(tr3):
             deq = 0.0  # no deviator (below it: round-off of an isotropic increment)
+            if oofs == 0:
+                continue  # turnover alone renews nothing then
         e = (1.0 + state[p, E0]) * math.exp(-state[p, 0]) - 1.0
-        dbar = _mean_overlap(state, sbv, p, so, wofs, nk, two_r)
-        fv = 0.0
-        if oofs > 0 and tr3 > 0.0 and dbar > 0.0:
-            free = max((e - E_DENSEST) / (1.0 - E_DENSEST), 0.0)
-            fv = min(1.0, 3.0 * tr3 * two_r / (gam_v * dbar) * free ** DENSITY_EXPONENT)
-        if deq == 0.0 and fv == 0.0:
-            if oofs > 0:
-                state[p, oofs] = dbar
-            continue
-        total += 1
-        if oofs > 0 and lam != 0.0 and dbar > 0.0:
-            e += lam * math.log(dbar / dref)  # newcomers looser under a higher force level
-        alpha = alpha_of_void_ratio(e)
-        s_new = math.sin(alpha)
-        c_new = math.cos(alpha)
         living = 0.0
+        acc = 0.0
         gsum = 0.0
         for k in range(nk):
             gk = 0.0
@@ -165,8 +153,27 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
             if gk > 0.0:
                 gsum += w0[k] * gk
             if (sbv[p, so + k] & BUCKLED_A) == 0:  # meso buckling: both or none
-                living += state[p, wofs + k]
+                wk = state[p, wofs + k]
+                living += wk
+                acc += wk * ((two_r - state[p, NX + NFIELDS * k + D1])
+                             + (two_r - state[p, NX + NFIELDS * k + D3]))
+        dbar = 0.5 * acc / living if living > 0.0 else 0.0
+        fv = 0.0
+        if oofs > 0 and tr3 > 0.0 and dbar > 0.0:
+            free = max((e - E_DENSEST) / (1.0 - E_DENSEST), 0.0)
+            fv = min(1.0, 3.0 * tr3 * two_r / (gam_v * dbar) * free ** DENSITY_EXPONENT)
+        if deq == 0.0 and fv == 0.0:
+            state[p, oofs] = dbar  # (oofs > 0 here)
+            continue
+        total += 1
+        if oofs > 0 and lam != 0.0 and dbar > 0.0:
+            e += lam * math.log(dbar / dref)  # newcomers looser under a higher force level
+        alpha = alpha_of_void_ratio(e)
+        s_new = math.sin(alpha)
+        c_new = math.cos(alpha)
         pool = max(1.0 - living, 0.0)
+        living1 = 0.0
+        acc1 = 0.0
         rate = min(1.0, deq / gamma)
         gain = pool * rate if gsum > 0.0 else 0.0
         for k in range(nk):
@@ -177,6 +184,8 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
                     l1, l2, d1 = _fresh(s_new, c_new, chi * dbar, two_r)
                     store(state, sbv, p, k, nk, so, l1, l2, l2, d1, 0.0, d1, 0.0, 0)
                     state[p, wofs + k] = dw
+                    living1 += dw
+                    acc1 += dw * 2.0 * (two_r - d1)
                 continue
             wk = state[p, wofs + k]
             f = min(1.0, dw / (wk + dw) + deq / gamma)
@@ -206,23 +215,9 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
             l3 = min(l3, 1.999998 * d3)
             store(state, sbv, p, k, nk, so, l1, l2, l3, d1, t1, d3, t3, st)
             state[p, wofs + k] = wk + dw
-        if oofs > 0:
-            state[p, oofs] = _mean_overlap(state, sbv, p, so, wofs, nk, two_r)
+            living1 += wk + dw
+            acc1 += (wk + dw) * ((two_r - d1) + (two_r - d3))
+        if oofs > 0:  # the mean overlap after the renewal: the next steps' fading scale
+            state[p, oofs] = 0.5 * acc1 / living1 if living1 > 0.0 else 0.0
     return total
-
-
-@numba.njit(**_JIT_INLINE)
-def _mean_overlap(state, sbv, p, so, wofs, nk, two_r):
-    """delta_bar: the weighted mean overlap of contacts 1 and 3 of the living
-    meso-structures of point p (0 if none lives)."""
-    living = 0.0
-    acc = 0.0
-    for k in range(nk):
-        if (sbv[p, so + k] & BUCKLED_A) == 0:
-            wk = state[p, wofs + k]
-            living += wk
-            acc += wk * ((two_r - state[p, NX + NFIELDS * k + D1])
-                         + (two_r - state[p, NX + NFIELDS * k + D3]))
-    return 0.5 * acc / living if living > 0.0 else 0.0
-
 
