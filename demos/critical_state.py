@@ -8,7 +8,7 @@ Run it from the project folder::
 What it does, from top to bottom:
 
 1. loads the parameter file (default: the shipped Karlsruhe fine sand set with the
-   ``turnover`` renewal, ``h3d_fenicsx/data/karlsruhe-fine-sand.toml``) and the published
+   ``turnover`` renewal, ``h3d_fenicsx/data/karlsruhe-fine-sand-turnover.toml``) and the published
    law's own fit to the same sand (``demos/report/calibration/fitted.toml``); the
    laboratory files are read from ``../shared/data/karlsruhe-fine-sand`` (``--data``;
    ``--no-lab`` skips that part where the data are not at hand, e.g. in the image);
@@ -54,7 +54,7 @@ from h3d_fenicsx.point import calibrate as cal  # noqa: E402
 from h3d_fenicsx.point import labdata  # noqa: E402
 
 #: The shipped file (a bare name: found in the installed package, also in the image).
-PARAMS = "karlsruhe-fine-sand.toml"
+PARAMS = "karlsruhe-fine-sand-turnover.toml"
 PUBLISHED = REPO / "demos" / "report" / "calibration" / "fitted.toml"
 DATA = REPO.parent / "shared" / "data" / "karlsruhe-fine-sand"
 OUT = REPO / "demos" / "report" / "critical_state"
@@ -340,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--params", default=PARAMS,
                     help="parameter file with the renewal (default: the shipped "
-                         "h3d_fenicsx/data/karlsruhe-fine-sand.toml)")
+                         "h3d_fenicsx/data/karlsruhe-fine-sand-turnover.toml)")
     ap.add_argument("--published", default=str(PUBLISHED),
                     help="the published law's fit (for the laboratory comparison)")
     ap.add_argument("--orientations", default=None,

@@ -226,3 +226,14 @@ def test_gradual_weight_at_its_thresholds():
     assert np.array_equal(share(touching), np.zeros(6))
     touching[0, o] = 0.0
     assert np.abs(share(touching)).max() > 1e-3 * P0
+
+
+def test_calibration_fits_the_volumetric_parameters_only_with_the_mechanism():
+    from h3d_fenicsx.point import calibrate as cal
+
+    fit = cal.make_fit_parameters(["rearrangement_strain", "critical_state_slope"], {}, VOL)
+    assert [f.name for f in fit] == ["rearrangement_strain", "critical_state_slope"]
+    assert fit[0].log and not fit[1].log
+    with pytest.raises(cal.CalibrationError, match="critical_state_slope: it acts only with "
+                       "the volumetric mechanism"):
+        cal.make_fit_parameters(["critical_state_slope"], {}, TURN)
