@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -56,13 +57,13 @@ ALPHA_STAR = math.degrees(math.acos((math.sqrt(13.0) - 1.0) / 6.0))  # 64.3 deg
 
 
 def run(p0: float, e0: float, d_eps: float, n_substeps: int, orientations: str | None,
-        snapshots=()):
+        snapshots=(), base=None):
     """Isotropic compression to p0, drained triaxial along x1 to 25 %.
 
     Returns ``(results, material, states)`` with ``states[eps] = (state, total strain)``
     at the requested axial strains (0 = end of the isotropic stage).
     """
-    params = default_parameters().with_overrides(e0=e0)
+    params = (base or default_parameters()).with_overrides(e0=e0)
     if orientations:
         params = params.with_overrides(orientations=orientations)
     material = drivers.make_h3d_material(params)
@@ -331,8 +332,25 @@ def main(argv=None) -> int:
     ap.add_argument("--substeps", type=int, default=1,
                     help="kernel sub-steps per increment (1: the implicit sub-step is converged)")
     ap.add_argument("--orientations", default=None, help="orientation set (default: default)")
+    ap.add_argument("--output", default=str(REPORT),
+                    help="output folder (default: demos/report)")
+    for flag, dest, help_ in (
+            ("--renewal", "renewal", "renewal: none | turnover (default: the file's, none)"),
+            ("--volumetric", "volumetric", "volumetric mechanism: none | rearrangement"),
+            ("--rearrangement-strain", "rearrangement_strain", "gamma_v of rearrangement"),
+            ("--critical-state-slope", "critical_state_slope", "lambda_r of rearrangement")):
+        ap.add_argument(flag, dest=dest, default=None,
+                        type=str if dest in ("renewal", "volumetric") else float, help=help_)
     args = ap.parse_args(argv)
-    REPORT.mkdir(parents=True, exist_ok=True)
+    over = {k: getattr(args, k) for k in ("renewal", "volumetric", "rearrangement_strain",
+                                           "critical_state_slope") if getattr(args, k) is not None}
+    try:
+        base = default_parameters().with_overrides(**over) if over else None
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+    except (ValueError, OSError) as exc:
+        print(f"paper_figures: {exc}", file=sys.stderr)
+        return 2
     common = (args.d_eps, args.substeps, args.orientations)
 
     # 1. Confining pressures (Fig. 10) and initial void ratios (Fig. 11).
@@ -342,27 +360,27 @@ def main(argv=None) -> int:
                    (200e3, 0.63)):
         snaps = tuple(sorted(set(SNAPSHOTS) | set(diag_eps))) if (p0, e0) == (200e3, 0.53) \
             else ()
-        res, mat, st = run(p0, e0, *common, snapshots=snaps)
+        res, mat, st = run(p0, e0, *common, snapshots=snaps, base=base)
         runs[p0, e0] = res
         if snaps:
             material, states = mat, st
         # every 10th step keeps the report small; drivers CLI/API write every step
-        res.to_csv(REPORT / f"drained_p{p0 / 1e3:.0f}_e{e0:.2f}.csv", every=10)
+        res.to_csv(out / f"drained_p{p0 / 1e3:.0f}_e{e0:.2f}.csv", every=10)
         s = summary(res)
         print(f"p0 {p0 / 1e3:.0f} kPa e0 {e0}: peak q {s['peak_q_kPa']:.0f} kPa at "
               f"{s['eps_peak_%']:.2f} %, q/p(24-25 %) {s['q_over_p_24_25']:.3f}, "
               f"eps_v(25 %) {s['eps_v_25_%']:.2f} %", flush=True)
     p_series = [runs[p, 0.53] for p in (100e3, 200e3, 400e3)]
     e_series = [runs[200e3, e] for e in (0.43, 0.53, 0.63)]
-    plot_series(p_series, ["100 kPa", "200 kPa", "400 kPa"], REPORT / "fig10_confining.png",
+    plot_series(p_series, ["100 kPa", "200 kPa", "400 kPa"], out / "fig10_confining.png",
                 "Fig. 10 analogue: drained triaxial, e0 = 0.53")
     plot_series(e_series, ["e0 = 0.43", "e0 = 0.53", "e0 = 0.63"],
-                REPORT / "fig11_void_ratio.png", "Fig. 11 analogue: drained triaxial, 200 kPa")
+                out / "fig11_void_ratio.png", "Fig. 11 analogue: drained triaxial, 200 kPa")
 
     # 2. Micro level (Fig. 12) and the §6 diagnosis on the 200 kPa / 0.53 run.
     ref = runs[200e3, 0.53]
     plot_fig12(material, {e: states[e] for e in SNAPSHOTS if e in states},
-               REPORT / "fig12_polar.png")
+               out / "fig12_polar.png")
     diag_rows = []
     for e in diag_eps:
         if e in states:
@@ -370,13 +388,13 @@ def main(argv=None) -> int:
     k = {round(float(x), 6): i for i, x in enumerate(ref.eps_a)}
     for r in diag_rows:
         r["q_over_p"] = float(ref.q_over_p[k.get(round(r["eps_a"], 6), 0)])
-    with (REPORT / "diagnosis.csv").open("w", newline="") as f:
+    with (out / "diagnosis.csv").open("w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(diag_rows[0]))
         wr.writeheader()
         wr.writerows(diag_rows)
     plot_diagnosis(ref, material, diag_rows,
                    {e: states[e] for e in (0.05, 0.10, 0.25) if e in states},
-                   REPORT / "diagnosis.png")
+                   out / "diagnosis.png")
 
     # 3. Micro-level feature numbers at the end of the isotropic stage and during shear.
     bins = np.array([0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0])
@@ -465,17 +483,17 @@ def main(argv=None) -> int:
          f"{d25['alpha_affine']:.2f} (alpha* = {ALPHA_STAR:.1f} deg)",
          abs(d20["alpha_near_axis"] - d20["alpha_affine"]) < 1.5),  # "within about 1 deg"
     ]
-    with (REPORT / "features.md").open("w") as f:
+    with (out / "features.md").open("w") as f:
         f.write("| feature (paper, H3D-NOTES §5-6) | this implementation | reproduced |\n")
         f.write("|---|---|---|\n")
         for name, value, ok in feats:
             f.write(f"| {name} | {value} | {'yes' if ok else 'no'} |\n")
-    with (REPORT / "features.csv").open("w", newline="") as f:
+    with (out / "features.csv").open("w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(["run", *next(iter(S.values()))])
         for (p0, e0), s in S.items():
             wr.writerow([f"p0={p0 / 1e3:.0f}kPa e0={e0}", *(f"{v:.6g}" for v in s.values())])
-    print("\n" + (REPORT / "features.md").read_text())
+    print("\n" + (out / "features.md").read_text())
     return 0
 
 
