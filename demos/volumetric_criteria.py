@@ -62,8 +62,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from h3d_fenicsx.law.parameters import H3DParameters  # noqa: E402
-from h3d_fenicsx.point import labdata, paths  # noqa: E402
 from h3d_fenicsx.point import calibrate as cal  # noqa: E402
+from h3d_fenicsx.point import labdata, paths  # noqa: E402
 from h3d_fenicsx.point.calibrate.runs import RunSpec, model_e0, simulate  # noqa: E402
 from h3d_fenicsx.point.driver import DriverError, DriverOptions  # noqa: E402
 from h3d_fenicsx.point.oedometer import branch_changes  # noqa: E402

@@ -120,6 +120,7 @@ from h3d_fenicsx.point.calibrate.fit_parameters import (
     FITTABLE,
     LOG_SCALE,
     RENEWAL_ONLY,
+    VOLUMETRIC_ONLY,
     FitParameter,
     apply_values,
     default_bounds,
@@ -156,8 +157,9 @@ __all__ = [
     "CHECK_ORIENTATIONS", "FIT_D_EPS", "FIT_D_EPS_START", "FIT_EPS_START", "FIT_ORIENTATIONS",
     "N_ISO", "CalibrationError", "FitSettings",
     # fitted parameters
-    "DEFAULT_BOUNDS", "FITTABLE", "LOG_SCALE", "RENEWAL_ONLY", "FitParameter", "apply_values",
-    "default_bounds", "make_fit_parameters", "parameter_value", "parse_bounds", "parse_fit",
+    "DEFAULT_BOUNDS", "FITTABLE", "LOG_SCALE", "RENEWAL_ONLY", "VOLUMETRIC_ONLY", "FitParameter",
+    "apply_values", "default_bounds", "make_fit_parameters", "parameter_value", "parse_bounds",
+    "parse_fit",
     # targets
     "ObjectiveOptions", "Target", "prepare_target",
     # model runs

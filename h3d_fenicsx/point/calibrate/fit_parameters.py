@@ -20,11 +20,15 @@ from h3d_fenicsx.point.calibrate.settings import CalibrationError
 
 #: Parameters that can be fitted (TOML names, plus kn_over_r_g with r_g fixed).
 FITTABLE = ("kn_over_r_g", "kn", "r_g", "kt_over_kn", "kt", "phi_g", "renewal_strain",
-            "renewal_load")
-#: Fitted on a log10 scale (stiffnesses, lengths, the renewal strain: positive, wide ranges).
-LOG_SCALE = ("kn_over_r_g", "kn", "r_g", "kt", "renewal_strain")
+            "renewal_load", "rearrangement_strain", "critical_state_slope")
+#: Fitted on a log10 scale (stiffnesses, lengths, the renewal and rearrangement strains:
+#: positive, wide ranges).
+LOG_SCALE = ("kn_over_r_g", "kn", "r_g", "kt", "renewal_strain", "rearrangement_strain")
 #: Parameters that act only with a renewal (``renewal = "turnover"`` in the start set).
 RENEWAL_ONLY = ("renewal_strain", "renewal_load")
+#: Parameters that act only with the volumetric mechanism (``volumetric =
+#: "rearrangement"`` in the start set).
+VOLUMETRIC_ONLY = ("rearrangement_strain", "critical_state_slope")
 #: Default bounds (inside the validated ranges of H3DParameters; kn, kt/kn are open-ended
 #: there). kn/r_g: 1e7-1e10 Pa puts p0/(kn/r_g), which sets where the peak and the end of
 #: the contraction are (demos/report/README.md §1), between 1e-5 and 4e-2 for 100-400 kPa.
@@ -34,6 +38,8 @@ DEFAULT_BOUNDS = {
     "phi_g": (10.0, 50.0),
     "renewal_strain": (0.005, 0.2),
     "renewal_load": (0.0, 1.0),
+    "rearrangement_strain": (0.5, 30.0),
+    "critical_state_slope": (0.0, 0.05),
 }
 #: Pairs that cannot be fitted together (the response depends on kn/r_g and kt/kn only).
 _CONFLICTS = (("kn", "kn_over_r_g"), ("r_g", "kn_over_r_g"), ("kn", "r_g"), ("kt", "kt_over_kn"))
@@ -176,6 +182,10 @@ def make_fit_parameters(names: Sequence[str], bounds: Mapping[str, tuple[float, 
     if inert:
         raise CalibrationError(f"--fit {inert[0]}: it acts only with a renewal; set renewal = "
                                "\"turnover\" in the --params file")
+    inert = [n for n in names if n in VOLUMETRIC_ONLY and base.volumetric == "none"]
+    if inert:
+        raise CalibrationError(f"--fit {inert[0]}: it acts only with the volumetric mechanism; "
+                               "set volumetric = \"rearrangement\" in the --params file")
     extra = sorted(set(bounds) - set(names))
     if extra:
         raise CalibrationError(f"--bounds {extra[0]}=...: {extra[0]} is not fitted (--fit "
