@@ -117,19 +117,6 @@ def e_range(r: dict, lo: float = 0.30, hi: float = 0.40) -> float:
 # -- the parts -----------------------------------------------------------------------------
 
 
-def snap(sigma_v_kpa, levels=(25.0, 400.0), rel: float = 1e-6):
-    """The model's vertical stresses with the branch ends put on their targets.
-
-    The driver reaches a target to its relative tolerance (1e-8 of the stress), so a
-    branch may end a few mPa short of 25 or 400 kPa, and ``branch_changes`` (absolute
-    tolerance 1e-9 kPa) would then find no reading at the end of the range.
-    """
-    sv = np.array(sigma_v_kpa, dtype=np.float64)
-    for s in levels:
-        sv[np.abs(sv - s) <= rel * s] = s
-    return sv
-
-
 def part_oedometer(pd: dict, sets, data: Path) -> dict:
     opts = cal.ObjectiveOptions()
     out = {}
@@ -142,8 +129,7 @@ def part_oedometer(pd: dict, sets, data: Path) -> dict:
             if r.get("error"):
                 raise RuntimeError(f"{name} ({oset}): {r['error']}")
             lab = branch_changes(test.sigma_v / 1e3, test.e, test.branch, 25.0, 400.0)
-            mod = branch_changes(snap(r["sigma_v"] / 1e3), r["e"], np.rint(r["branch"]),
-                                 25.0, 400.0)
+            mod = branch_changes(r["sigma_v"] / 1e3, r["e"], np.rint(r["branch"]), 25.0, 400.0)
             err = dict(de_load_ratio=mod[0] / lab[0], recovered_model=mod[2],
                        recovered_lab=lab[2])
             rows.append(dict(test=name, e25=float(test.e0), de_lab=lab[0], de_model=mod[0],

@@ -51,3 +51,22 @@ def test_a_fitted_rearrangement_strain_reaches_the_law():
     assert math.isclose(de_soft, de_stiff, rel_tol=1e-9)  # same strain path
     assert s_stiff > 1.5 * s_soft, (s_soft, s_stiff)
     assert np.isfinite([s_soft, s_stiff]).all()
+
+
+def test_fitted_toml_keeps_the_volumetric_mechanism(tmp_path):
+    # a file fitted from a start with the mechanism must still have it (it was dropped)
+    import tomllib
+
+    fit = cal.make_fit_parameters(["rearrangement_strain"], {}, KFS)
+    fitted = KFS.with_overrides(rearrangement_strain=5.25, critical_state_slope=0.011)
+    res = cal.CalibrationResult(
+        tests=[], targets=[], fit=fit, base=KFS, fitted=fitted, values=np.array([5.25]),
+        start_objective=1.0, objective=0.5, std_errors=np.ones(1), std_errors_stat=np.ones(1),
+        roughness=0.0, s2=0.0, identifiable=["ok"], runs=[], curves=[], errors=[],
+        start_errors=[], history=[], settings=cal.FitSettings(), options=cal.ObjectiveOptions(),
+        timings={}, message="", n_evaluations=0)
+    path = cal.write_fitted_toml(res, tmp_path / "fitted.toml")
+    data = tomllib.loads(path.read_text())
+    assert data["volumetric"] == "rearrangement" and data["rearrangement_strain"] == 5.25
+    assert data["critical_state_slope"] == 0.011
+    assert H3DParameters.from_toml(path) == fitted

@@ -286,3 +286,16 @@ def test_cli_oedometric_h3d_reaches_the_targets(tmp_path):
     np.testing.assert_allclose(d["sigma_v_kPa"][ends], [25, 200, 50, 200], rtol=1e-6)
     assert np.max(np.abs(d["eps_a_pct"] - 100 * d["eps_v"])) < 1e-12  # the ring
     assert np.all(d["K0"][ends[1:]] < 1.0) and d["K0"][ends[2]] > d["K0"][ends[1]]
+
+
+def test_branch_changes_accept_a_branch_ending_at_the_driver_tolerance():
+    # A model branch meets its target to the driver's relative tolerance (1e-8): 3 mPa short
+    # of 400 kPa and of 25 kPa it still reaches them; 1 Pa short (4e-5 of 25 kPa) it does not.
+    sv = np.array([25.0, 100.0, 400.0 - 3e-6, 100.0, 25.0 + 3e-6])
+    e = np.array([0.90, 0.88, 0.86, 0.862, 0.865])
+    b = np.array([1, 1, 1, 2, 2])
+    de_load, de_unload, rec = branch_changes(sv, e, b)
+    assert de_load == pytest.approx(0.04, abs=1e-9) and de_unload == pytest.approx(0.005, abs=1e-9)
+    assert rec == pytest.approx(0.125, abs=1e-7)
+    sv[-1] = 25.001
+    assert math.isnan(branch_changes(sv, e, b)[1])

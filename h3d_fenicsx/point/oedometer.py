@@ -130,14 +130,17 @@ def branch_changes(sigma_v_kpa, e, branch, low: float = 25.0, high: float = 400.
         ``(de_load, de_unload, recovered)``: the fall of e from ``low`` to ``high`` kPa on
         the first loading branch, its rise from ``high`` back to ``low`` on the first
         unloading branch (NaN without one), and their ratio, the recovered fraction; the
-        void ratio is interpolated linearly in the readings (NaN outside them).
+        void ratio is interpolated linearly in the readings (NaN outside them; a branch
+        ending within 1e-6, relative, of ``low`` or ``high`` reaches it: a model branch may
+        end a few mPa short of its target).
     """
     sv, e, b = (np.asarray(v, dtype=np.float64) for v in (sigma_v_kpa, e, branch))
     first = int(b[b > 0].min()) if np.any(b > 0) else 1
 
     def at(k: int, s: float) -> float:
         x, y = branch_curve(sv, e, b, k)
-        if len(x) < 2 or not (x.min() - 1e-9 <= s <= x.max() + 1e-9):
+        tol = 1e-6 * abs(s)  # the driver meets a target to its relative tolerance
+        if len(x) < 2 or not (x.min() - tol <= s <= x.max() + tol):
             return math.nan
         order = np.argsort(x, kind="stable")
         return float(np.interp(s, x[order], y[order]))

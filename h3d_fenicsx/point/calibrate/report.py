@@ -68,11 +68,17 @@ def write_fitted_toml(result: CalibrationResult, path) -> Path:
     }
     comments.update(renewal="renewal of meso-structures (none: the published law; turnover)",
                     renewal_strain="gamma_t: deviatoric strain of a meso-structure's life",
-                    renewal_load="chi: load of a reborn meso-structure / mean overlap")
+                    renewal_load="chi: load of a reborn meso-structure / mean overlap",
+                    volumetric="volumetric mechanism (none; rearrangement, with turnover)",
+                    rearrangement_strain="gamma_v: compression of a chain's rearrangement / "
+                    "elastic strain",
+                    critical_state_slope="lambda_r: newcomers' void ratio change per unit "
+                    "ln(force level)")
     for key in ("kn", "kt_over_kn", "phi_g", "e0", "r_g", "orientations", "substeps",
-                "localisation", "buckling", "renewal", "renewal_strain", "renewal_load"):
+                "localisation", "buckling", "renewal", "renewal_strain", "renewal_load",
+                "volumetric", "rearrangement_strain", "critical_state_slope"):
         if key not in d:
-            continue  # the renewal keys, without a renewal
+            continue  # the renewal and volumetric keys, without them
         v = d[key]
         c = comments.get(key)
         lines.append(f"{key} = {_toml_value(v)}" + (f"   # {c}" if c else ""))
@@ -83,7 +89,8 @@ def write_fitted_toml(result: CalibrationResult, path) -> Path:
                      f"e0_model = {run.get('e0_model', math.nan):.5f}")
     path = Path(path)
     path.write_text("\n".join(lines) + "\n")
-    H3DParameters.from_toml(path)  # it must load
+    if H3DParameters.from_toml(path) != p:  # it must load, as the fitted set
+        raise RuntimeError(f"{path}: the written parameter file does not give the fitted set")
     return path
 
 
