@@ -1,7 +1,7 @@
 """The criteria of the volumetric mechanism, measured with the package's drivers.
 
-Run it (host Python with NumPy, Numba, SciPy, matplotlib; about 15 min, ``--quick`` about
-2 min)::
+Run it (host Python with NumPy, Numba, SciPy, matplotlib; about 6-7 min, ``--quick`` about
+1 min)::
 
     python demos/volumetric_criteria.py                       # the shipped KFS file
     python demos/volumetric_criteria.py --params my.toml --out results/crit --quick
@@ -42,7 +42,10 @@ Writes into ``--out`` (default ``demos/report/volumetric/``): ``criteria.json`` 
 measure, every run's summary), ``criteria.csv`` (the table), ``drop_grid.csv``,
 ``csl_end_states.csv``, ``oedometer.png`` (e-ln sigma_v with the laboratory points),
 ``csl.png`` (e-ln p of the end states, the line, TMD2/TMD4), ``shear.png`` (q/p and e
-to 60 %), ``cycles.png``. ``--quick`` runs a subset of each part (the table says which).
+to 60 %), ``cycles.png``. ``--quick`` runs a subset (``quick`` is true in the JSON): the
+oedometer and the CSL (100 and 400 kPa) with the file's set only, the drop grid at e0 0.75
+and 0.95, 50 and 200 kPa (default set: e0 0.95, 200 kPa), the ten tests with the fit's set,
+undrained with the file's set, 10 cycles.
 Signs as in the laboratory: compression positive.
 """
 
@@ -472,7 +475,7 @@ def main(argv=None) -> int:
                     help="folder of TMD*.dat with oedometer/OE*.dat")
     ap.add_argument("--out", type=Path, default=OUT, help="output folder")
     ap.add_argument("--quick", action="store_true",
-                    help="a subset of each part (about 2 min): the table says which")
+                    help="a subset of each part (about 1 min), listed in the module docstring")
     args = ap.parse_args(argv)
     try:
         params = H3DParameters.from_toml(args.params)
