@@ -16,7 +16,7 @@ import numpy as np
 from h3d_fenicsx.law.kernel import _JIT, _JIT_INLINE, _sofs, store, to_meso_sign
 from h3d_fenicsx.law.layout import BUCKLED_A, D1, D3, E0, L1, L2, L3, N_REF, NFIELDS, NX, T1, T3
 
-__all__ = ["DENSITY_EXPONENT", "E_DENSEST", "ISOTROPIC_ROUND_OFF", "N_REF", "P_REF",
+__all__ = ["DENSITY_EXPONENT", "E_DENSEST", "FORCE_FLOOR", "ISOTROPIC_ROUND_OFF", "N_REF", "P_REF",
            "alpha_of_void_ratio", "renewal_kernel"]
 
 #: An increment whose deviator is below this times its mean normal strain is isotropic
@@ -37,6 +37,12 @@ DENSITY_EXPONENT = 2.0 / 3.0
 #: Reference pressure of the critical state slope (Pa): the newcomers' void ratio is not
 #: shifted at the mean overlap ``2 r_g P_REF / (kn / r_g)``.
 P_REF = 100e3
+#: Below this fraction of that overlap (a force level of about 25 kPa) the shift is that
+#: of the fraction: ln(delta_bar / dref) has no lower bound as the stress vanishes, and a
+#: stress-controlled start from the unloaded state would form newcomers ever denser the
+#: finer it is stepped (e at 400 kPa 0.683 / 0.667 / 0.668 in 20 / 100 / 400 steps from
+#: e0 0.70, against 0.691 with the floor).
+FORCE_FLOOR = 0.25
 
 
 @numba.njit(**_JIT_INLINE)
@@ -111,8 +117,8 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
       isotropic or oedometric compression is partly plastic and unloading stays
       elastic;
     * the newcomers of every renewal are formed at the opening angle of
-      ``e + lam ln(delta_bar / dref)`` instead of e (``dref``: the mean overlap at
-      100 kPa), which makes the critical state line fall with ln p;
+      ``e + lam ln(max(delta_bar, FORCE_FLOOR dref) / dref)`` instead of e (``dref``: the
+      mean overlap at 100 kPa), which makes the critical state line fall with ln p;
 
     and stores ``delta_bar`` after the renewal at ``oofs``, the scale of the gradual
     buckling of the next steps (:mod:`h3d_fenicsx.law.kernel_lanes`). Returns the number
@@ -166,8 +172,10 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
             state[p, oofs] = dbar  # (oofs > 0 here)
             continue
         total += 1
-        if oofs > 0 and lam != 0.0 and dbar > 0.0:
-            e += lam * math.log(dbar / dref)  # newcomers looser under a higher force level
+        if oofs > 0 and lam != 0.0:
+            # newcomers looser under a higher force level; below FORCE_FLOOR dref the
+            # shift is frozen (it would grow without bound towards the stress-free state)
+            e += lam * math.log(max(dbar, FORCE_FLOOR * dref) / dref)
         alpha = alpha_of_void_ratio(e)
         s_new = math.sin(alpha)
         c_new = math.cos(alpha)

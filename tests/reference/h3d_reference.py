@@ -51,7 +51,8 @@ H3D-NOTES; everything compression positive):
   ``f_v = min(1, <tr de>_+ / (gamma_v delta_bar / 2 r) ((e - e_45) / (1 - e_45))^(2/3))``
   (at most 1 - f) of every living population is replaced by unloaded fresh hexagons
   F(alpha, 0), d1 and d3 mixed too; (d) the fresh hexagons of every renewal are formed at
-  alpha(e + lambda ln(delta_bar / delta_ref)), delta_ref = 2 r 100 kPa r / kn; (c) in the
+  alpha(e + lambda ln(max(delta_bar, delta_ref / 4) / delta_ref)), delta_ref = 2 r
+  100 kPa r / kn; (c) in the
   stress (16) each living weight is multiplied by S(x) = 3x^2 - 2x^3 (clipped to [0, 1]),
   x = (smallest overlap of the four contacts) / (0.3 delta_r), delta_r the mean overlap
   stored at the last renewal (no factor before the first), and a flagged one weighs 0;
@@ -371,8 +372,9 @@ def renew(law: Law, pt: Point) -> bool:
         if law.rearrangement:
             pt.overlap_r = dbar
         return False  # nothing renewed
-    if law.rearrangement and dbar > 0.0:
-        e += law.lam * math.log(dbar / (law.two_r * 100e3 * law.r_g / law.kn))
+    if law.rearrangement:
+        ref = law.two_r * 100e3 * law.r_g / law.kn
+        e += law.lam * math.log(max(dbar, 0.25 * ref) / ref)
     alpha = alpha_of_void_ratio(e)
     n = law.rotations[:, 0, :]
     g = np.einsum("ka,ab,kb->k", n, dev, n)
