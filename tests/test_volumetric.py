@@ -227,3 +227,23 @@ def test_gradual_weight_at_its_thresholds():
     touching[0, o] = 0.0
     assert np.abs(share(touching)).max() > 1e-3 * P0
 
+
+
+def test_isotropic_compression_stays_isotropic_and_does_not_depend_on_the_set():
+    """Isotropy: with rearrangement acting in every step, isotropic compression to 200 kPa
+    gives an isotropic stress (deviator measured below 5e-14 p) and the same void ratio
+    with two different general sets (measured equal to 6e-15), more compaction than
+    turnover alone (0.936 against 0.946 from e0 0.95)."""
+    es = []
+    for name in ("turned:6x6x8", "turned:16x16x16+sym"):
+        mat = H3DMaterial(VOL.with_overrides(orientations=name, e0=0.95), orientation_set(name))
+        res = isotropic_compression(mat, P0)
+        sig = mat.stress_of(res.state)[0]
+        p = sig[:3].mean()
+        assert abs(p + P0) < 1e-6 * P0  # tension positive
+        assert np.abs(sig[:3] - p).max() < 1e-12 * P0 and np.abs(sig[3:]).max() < 1e-12 * P0
+        es.append(res.e[-1])
+    assert abs(es[0] - es[1]) < 1e-12
+    turn = isotropic_compression(H3DMaterial(TURN.with_overrides(
+        orientations="turned:6x6x8", e0=0.95), orientation_set("turned:6x6x8")), P0).e[-1]
+    assert es[0] < turn - 0.005
