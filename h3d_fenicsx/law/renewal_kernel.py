@@ -15,6 +15,7 @@ import numpy as np
 
 from h3d_fenicsx.law.kernel import _JIT, _JIT_INLINE, _sofs, store, to_meso_sign
 from h3d_fenicsx.law.layout import BUCKLED_A, D1, D3, E0, L1, L2, L3, N_REF, NFIELDS, NX, T1, T3
+from h3d_fenicsx.law.parameters import E0_MIN
 
 __all__ = ["DENSITY_EXPONENT", "E_DENSEST", "FORCE_FLOOR", "ISOTROPIC_ROUND_OFF", "N_REF", "P_REF",
            "alpha_of_void_ratio", "renewal_kernel"]
@@ -27,10 +28,9 @@ ISOTROPIC_ROUND_OFF = 1e-10
 # Opening-angle domain of eq. (20) (rad), for the inversion at the current void ratio.
 _ALPHA_LO = math.radians(45.0)
 _ALPHA_HI = math.acos((math.sqrt(7.0 / 3.0) - 1.0) / 2.0)
-#: The densest void ratio of eq. (20) (alpha = 45 deg): rearrangement needs free volume
-#: above it.
-_C45 = math.cos(math.radians(45.0))
-E_DENSEST = (-4.0 * _C45 ** 3 - 6.0 * _C45 ** 2 + 4.0 * _C45 + 6.0) / math.pi - 1.0
+#: The densest void ratio of eq. (20) (alpha = 45 deg, the parameters' E0_MIN):
+#: rearrangement needs free volume above it.
+E_DENSEST = E0_MIN
 #: Exponent m of the free-volume factor of rearrangement (fitted 0.665 twice in the
 #: prototype; fixed, not a parameter).
 DENSITY_EXPONENT = 2.0 / 3.0
@@ -179,6 +179,7 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
         alpha = alpha_of_void_ratio(e)
         s_new = math.sin(alpha)
         c_new = math.cos(alpha)
+        ua1, ua2, _ = _fresh(s_new, c_new, 0.0, two_r)  # an unloaded newcomer
         pool = max(1.0 - living, 0.0)
         living1 = 0.0
         acc1 = 0.0
@@ -192,8 +193,9 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
                     l1, l2, d1 = _fresh(s_new, c_new, chi * dbar, two_r)
                     store(state, sbv, p, k, nk, so, l1, l2, l2, d1, 0.0, d1, 0.0, 0)
                     state[p, wofs + k] = dw
-                    living1 += dw
-                    acc1 += dw * 2.0 * (two_r - d1)
+                    if oofs > 0:
+                        living1 += dw
+                        acc1 += dw * 2.0 * (two_r - d1)
                 continue
             wk = state[p, wofs + k]
             f = min(1.0, dw / (wk + dw) + deq / gamma)
@@ -209,7 +211,6 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
             t3 = (1.0 - f) * state[p, b + T3]
             fr = min(fv, 1.0 - f)
             if fr > 0.0:  # rearrangement: unloaded newcomers (overlap 0, T = 0)
-                ua1, ua2, _ = _fresh(s_new, c_new, 0.0, two_r)
                 l1 += fr * (ua1 - state[p, b + L1])
                 l2 += fr * (ua2 - state[p, b + L2])
                 l3 += fr * (ua2 - state[p, b + L3])
@@ -223,8 +224,9 @@ def renewal_kernel(state, rot, w0, nk, gamma, chi, two_r, gam_v, lam, dref, oofs
             l3 = min(l3, 1.999998 * d3)
             store(state, sbv, p, k, nk, so, l1, l2, l3, d1, t1, d3, t3, st)
             state[p, wofs + k] = wk + dw
-            living1 += wk + dw
-            acc1 += (wk + dw) * ((two_r - d1) + (two_r - d3))
+            if oofs > 0:  # (the next steps' fading scale, below)
+                living1 += wk + dw
+                acc1 += (wk + dw) * ((two_r - d1) + (two_r - d3))
         if oofs > 0:  # the mean overlap after the renewal: the next steps' fading scale
             state[p, oofs] = 0.5 * acc1 / living1 if living1 > 0.0 else 0.0
     return total
