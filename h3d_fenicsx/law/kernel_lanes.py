@@ -73,11 +73,12 @@ _NH = 34
 M_WA, M_WB, M_S1, M_S2, M_S3 = range(5)  # weights of the living hexagons, local stress
 M_G = 5     # 7 rows: g00 g01 g02 g10 g11 g20 g22 (weighted)
 M_R = 12    # 18 rows: the rotation rows R[a, j], a = 0..2 (n n, t t, w w), j = 0..5
-M_H = 30    # 18 rows: H[a, q] = (G R)[a, q]
 # Gradual buckling: g12 g21 (the coupling through the weakest contact), the weight's
 # derivative w dS/d delta_min, and d delta_min / d(E_n, E_t, E_w) of the meso-structure.
-M_G12, M_G21, M_SP, M_QN, M_QT, M_QW = range(48, 54)
-_NM = 54
+M_G12, M_G21, M_SP, M_QN, M_QT, M_QW = range(30, 36)
+M_AS = 36   # 6 rows: lane accumulators of the sums (16)
+M_AT = 42   # 36 rows: lane accumulators of their derivative, entry (j, q) at row 42 + 6 j + q
+_NM = 78
 
 #: Gradual buckling (volumetric mechanism ``rearrangement``): the spread rho of the
 #: buckling thresholds of a meso-structure's population, as a fraction of the mean
@@ -308,63 +309,80 @@ def _tangent_pass(hb, nh, kn, kt, two_r, gradual):
 
 
 @numba.njit(**_JIT_INLINE)
-def _dot3(mb, a, b, c, x, y, z, n):
-    """sum_i (mb[a + i] mb[x + i] + mb[b + i] mb[y + i] + mb[c + i] mb[z + i]) over the
-    chunk's lanes, as four partial sums of the lanes i = 0, 1, 2, 3 (mod 4) added
-    pairwise: an order fixed by the source (no reassociation is asked of the compiler,
-    whose choice could differ from one compilation to the next), which the compiler may
-    still pack into one vector."""
+def _accumulate(mb, with_tangent):
+    """Add the chunk's terms of the average (16), and of its derivative, to the lane
+    accumulators ``M_AS`` (6 rows) and ``M_AT`` (36 rows, entry (j, q) at 6 j + q): lane
+    i of a row sums the terms of the lanes i of every chunk of the point. Elementwise
+    over the lanes (no reduction inside a chunk), so that it vectorises without a
+    reassociation asked of the compiler; the lanes are added once per point, in an
+    order the source fixes (:func:`_lane_sum`). Idle lanes carry zero terms."""
+    for j in range(6):
+        for i in range(CHUNK):
+            mb[(M_AS + j) * CHUNK + i] += (mb[(M_R + j) * CHUNK + i] * mb[M_S1 * CHUNK + i]
+                                           + mb[(M_R + 6 + j) * CHUNK + i] * mb[M_S2 * CHUNK + i]
+                                           + mb[(M_R + 12 + j) * CHUNK + i]
+                                           * mb[M_S3 * CHUNK + i])
+    if not with_tangent:
+        return
+    # d sigma / d ec = R^T G R: per lane H[., q] = G R[., q], then R[., j] . H[., q]
+    # (g12, g21 are zero unless buckling is gradual)
+    for q in range(6):
+        for i in range(CHUNK):
+            r0 = mb[(M_R + q) * CHUNK + i]
+            r1 = mb[(M_R + 6 + q) * CHUNK + i]
+            r2 = mb[(M_R + 12 + q) * CHUNK + i]
+            h0 = (mb[M_G * CHUNK + i] * r0 + mb[(M_G + 1) * CHUNK + i] * r1
+                  + mb[(M_G + 2) * CHUNK + i] * r2)
+            h1 = (mb[(M_G + 3) * CHUNK + i] * r0 + mb[(M_G + 4) * CHUNK + i] * r1
+                  + mb[M_G12 * CHUNK + i] * r2)
+            h2 = (mb[(M_G + 5) * CHUNK + i] * r0 + mb[(M_G + 6) * CHUNK + i] * r2
+                  + mb[M_G21 * CHUNK + i] * r1)
+            for j in range(6):
+                mb[(M_AT + 6 * j + q) * CHUNK + i] += (mb[(M_R + j) * CHUNK + i] * h0
+                                                       + mb[(M_R + 6 + j) * CHUNK + i] * h1
+                                                       + mb[(M_R + 12 + j) * CHUNK + i] * h2)
+
+
+@numba.njit(**_JIT_INLINE)
+def _clear_idle(mb, m):
+    """Zero the terms of a short chunk's idle lanes [m, CHUNK) (their hexagon rows hold
+    another chunk's values, or none)."""
+    for r in (M_S1, M_S2, M_S3, M_G, M_G + 1, M_G + 2, M_G + 3, M_G + 4, M_G + 5, M_G + 6,
+              M_G12, M_G21):
+        for i in range(m, CHUNK):
+            mb[r * CHUNK + i] = 0.0
+
+
+@numba.njit(**_JIT_INLINE)
+def _lane_sum(mb, row):
+    """The sum of a lane accumulator: four partial sums of the lanes i = 0, 1, 2, 3
+    (mod 4) added pairwise, an order fixed by the source (no fast-math flag: the
+    compiler may pack it into one vector, never reorder it)."""
+    o = row * CHUNK
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
-    i = 0
-    while i + 4 <= n:
-        s0 += mb[a + i] * mb[x + i] + mb[b + i] * mb[y + i] + mb[c + i] * mb[z + i]
-        s1 += (mb[a + i + 1] * mb[x + i + 1] + mb[b + i + 1] * mb[y + i + 1]
-               + mb[c + i + 1] * mb[z + i + 1])
-        s2 += (mb[a + i + 2] * mb[x + i + 2] + mb[b + i + 2] * mb[y + i + 2]
-               + mb[c + i + 2] * mb[z + i + 2])
-        s3 += (mb[a + i + 3] * mb[x + i + 3] + mb[b + i + 3] * mb[y + i + 3]
-               + mb[c + i + 3] * mb[z + i + 3])
-        i += 4
-    while i < n:
-        s0 += mb[a + i] * mb[x + i] + mb[b + i] * mb[y + i] + mb[c + i] * mb[z + i]
-        i += 1
+    for i in range(0, CHUNK, 4):
+        s0 += mb[o + i]
+        s1 += mb[o + i + 1]
+        s2 += mb[o + i + 2]
+        s3 += mb[o + i + 3]
     return (s0 + s1) + (s2 + s3)
 
 
-@numba.njit(**_JIT)
-def _sums(mb, n, sig, tan, with_tangent, gradual):
-    """Add the chunk's terms of the average (16) and of its derivative to ``sig``, ``tan``
-    (four partial sums per entry, in a fixed order: :func:`_dot3`)."""
+@numba.njit(**_JIT_INLINE)
+def _point_sums(mb, sig, tan, with_tangent):
+    """The point's sums (16) and their derivative from the lane accumulators, which
+    are then cleared for the next point."""
     for j in range(6):
-        sig[j] += _dot3(mb, (M_R + j) * CHUNK, (M_R + 6 + j) * CHUNK, (M_R + 12 + j) * CHUNK,
-                        M_S1 * CHUNK, M_S2 * CHUNK, M_S3 * CHUNK, n)
-    if not with_tangent:
-        return
-    for q in range(6):
-        for i in range(n):
-            r0 = mb[(M_R + q) * CHUNK + i]
-            r1 = mb[(M_R + 6 + q) * CHUNK + i]
-            r2 = mb[(M_R + 12 + q) * CHUNK + i]
-            mb[(M_H + q) * CHUNK + i] = (mb[M_G * CHUNK + i] * r0 + mb[(M_G + 1) * CHUNK + i] * r1
-                                         + mb[(M_G + 2) * CHUNK + i] * r2)
-            mb[(M_H + 6 + q) * CHUNK + i] = (mb[(M_G + 3) * CHUNK + i] * r0
-                                             + mb[(M_G + 4) * CHUNK + i] * r1)
-            mb[(M_H + 12 + q) * CHUNK + i] = (mb[(M_G + 5) * CHUNK + i] * r0
-                                              + mb[(M_G + 6) * CHUNK + i] * r2)
-        if gradual:  # the couplings g12 (t with w) and g21 (w with t)
-            for i in range(n):
-                mb[(M_H + 6 + q) * CHUNK + i] += (mb[M_G12 * CHUNK + i]
-                                                  * mb[(M_R + 12 + q) * CHUNK + i])
-                mb[(M_H + 12 + q) * CHUNK + i] += (mb[M_G21 * CHUNK + i]
-                                                   * mb[(M_R + 6 + q) * CHUNK + i])
-    for j in range(6):
-        for q in range(6):
-            tan[j, q] += _dot3(mb, (M_R + j) * CHUNK, (M_R + 6 + j) * CHUNK,
-                               (M_R + 12 + j) * CHUNK, (M_H + q) * CHUNK,
-                               (M_H + 6 + q) * CHUNK, (M_H + 12 + q) * CHUNK, n)
+        sig[j] = _lane_sum(mb, M_AS + j)
+    if with_tangent:
+        for j in range(6):
+            for q in range(6):
+                tan[j, q] = _lane_sum(mb, M_AT + 6 * j + q)
+    for i in range(M_AS * CHUNK, _NM * CHUNK):
+        mb[i] = 0.0
 
 
 @numba.njit(**_JIT_INLINE)
@@ -594,8 +612,11 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
                 if gradual:
                     _gradual_pass(hb, mb, m, two_r, scale, with_tangent)
                 _weighted_pass(hb, mb, m, with_tangent, gradual)
-                _sums(mb, m, sig, tan, with_tangent, gradual)
+                if m < CHUNK:
+                    _clear_idle(mb, m)
+                _accumulate(mb, with_tangent)
                 m = 0
+        _point_sums(mb, sig, tan, with_tangent)
         finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
 
 
@@ -647,8 +668,11 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
                 if scale > 0.0:
                     _gradual_pass(hb, mb, m, two_r, scale, False)
                 _weighted_pass(hb, mb, m, False, False)
-                _sums(mb, m, sig, tan, False, False)
+                if m < CHUNK:
+                    _clear_idle(mb, m)
+                _accumulate(mb, False)
                 m = 0
+        _point_sums(mb, sig, tan, False)
         inv_vm = math.exp(state[p, 0]) / state[p, V0]
         for j in range(6):
             stress[p, j] = to_meso_sign(sig[j] * inv_vm)
