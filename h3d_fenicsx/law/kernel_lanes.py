@@ -497,6 +497,18 @@ def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
 
 
 @numba.njit(**_JIT_INLINE)
+def _living(sb, p, so, nk, out):
+    """The living (not wholly buckled) meso-structures of point p, in order, into
+    ``out``; returns their number. Branch-free (a store and a conditional count per
+    meso-structure): in a sheared state most are buckled, in no predictable pattern."""
+    nl = 0
+    for k in range(nk):
+        out[nl] = k
+        nl += np.int64((sb[p, so + k] & BUCKLED) != BUCKLED)
+    return nl
+
+
+@numba.njit(**_JIT_INLINE)
 def _strain_pass(hb, mb, m, ec):
     """Local normal strains of the chunk's lanes, E_a = R[a, :] ec (compression +):
     E_n for both hexagons, E_t for A, E_w for B."""
@@ -582,6 +594,7 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
         zb = np.zeros(_NH * _CH)
         mb = np.zeros(_NM * CHUNK)
         idx = np.zeros(CHUNK, dtype=np.int64)
+        live = np.empty(nk, dtype=np.int64)
         alive = np.zeros(_CH, dtype=np.bool_)
         ec = np.zeros(6)
         sig = np.zeros(6)
@@ -591,31 +604,30 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
         copy_frame(state0, state1, p, nk)
         scale = GRADUAL_SPREAD * state0[p, oofs] if oofs > 0 else 0.0
         gradual = scale > 0.0  # (0 before the first renewal: removed at once)
-        m = 0
-        for k in range(nk):
-            # a chunk is CHUNK living meso-structures (the buckled ones cost their byte)
-            if (sb0[p, so + k] & BUCKLED) != BUCKLED:
-                idx[m] = k
-                _gather(state0, sb0, p, so, k, m, hb, mb, alive, rot3)
-                m += 1
-            if m == CHUNK or (k == nk - 1 and m > 0):
-                for i in range(m, CHUNK):  # a short last chunk: its idle lanes
-                    alive[i] = False
-                _strain_pass(hb, mb, m, ec)
-                # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
-                _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
-                _outputs_pass(hb, CHUNK + m, kn, two_r, open_tol)
-                if with_tangent:
-                    _tangent_pass(hb, CHUNK + m, kn, kt, two_r, gradual)
-                _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights,
-                              wofs, event_mode, hexagon_wise)
-                if gradual:
-                    _gradual_pass(hb, mb, m, two_r, scale, with_tangent)
-                _weighted_pass(hb, mb, m, with_tangent, gradual)
-                if m < CHUNK:
-                    _clear_idle(mb, m)
-                _accumulate(mb, with_tangent)
-                m = 0
+        # a chunk is CHUNK living meso-structures (the buckled ones cost their byte)
+        nl = _living(sb0, p, so, nk, live)
+        for c0 in range(0, nl, CHUNK):
+            m = min(CHUNK, nl - c0)
+            for i in range(m):
+                k = live[c0 + i]
+                idx[i] = k
+                _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3)
+            for i in range(m, CHUNK):  # a short last chunk: its idle lanes
+                alive[i] = False
+            _strain_pass(hb, mb, m, ec)
+            # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
+            _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
+            _outputs_pass(hb, CHUNK + m, kn, two_r, open_tol)
+            if with_tangent:
+                _tangent_pass(hb, CHUNK + m, kn, kt, two_r, gradual)
+            _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weights,
+                          wofs, event_mode, hexagon_wise)
+            if gradual:
+                _gradual_pass(hb, mb, m, two_r, scale, with_tangent)
+            _weighted_pass(hb, mb, m, with_tangent, gradual)
+            if m < CHUNK:
+                _clear_idle(mb, m)
+            _accumulate(mb, with_tangent)
         _point_sums(mb, sig, tan, with_tangent)
         finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
 
@@ -638,40 +650,40 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
     hb = np.zeros(_NH * _CH)
     mb = np.zeros(_NM * CHUNK)
     idx = np.zeros(CHUNK, dtype=np.int64)
+    live = np.empty(nk, dtype=np.int64)
     alive = np.zeros(_CH, dtype=np.bool_)
     tan = np.zeros((6, 6))
     for p in range(n):
         sig = np.zeros(6)
         scale = GRADUAL_SPREAD * state[p, oofs] if oofs > 0 else 0.0
-        m = 0
-        for k in range(nk):
-            if (sb[p, so + k] & BUCKLED) != BUCKLED:
-                idx[m] = k
-                _gather(state, sb, p, so, k, m, hb, mb, alive, rot3)
-                m += 1
-            if m == CHUNK or (k == nk - 1 and m > 0):
-                for h in range(CHUNK + m):
-                    x = hb[H_D1 * _CH + h]
-                    sn = 0.5 * hb[H_L2 * _CH + h] * (1.0 / x)  # as _eval_pass forms it
-                    hb[H_X * _CH + h] = x
-                    hb[H_SN * _CH + h] = sn
-                    hb[H_CN * _CH + h] = math.sqrt(max(1.0 - sn * sn, 1e-300))
-                    hb[H_TN * _CH + h] = hb[H_T1 * _CH + h]
-                    hb[H_DL1 * _CH + h] = 0.0
-                    hb[H_BAD * _CH + h] = 0.0
-                _outputs_pass(hb, CHUNK + m, kn, two_r, 0.0)
-                for i in range(m):
-                    k = idx[i]
-                    wk = weights[k] if wofs == 0 else state[p, wofs + k]
-                    mb[M_WA * CHUNK + i] = wk if alive[i] else 0.0
-                    mb[M_WB * CHUNK + i] = wk if alive[CHUNK + i] else 0.0
-                if scale > 0.0:
-                    _gradual_pass(hb, mb, m, two_r, scale, False)
-                _weighted_pass(hb, mb, m, False, False)
-                if m < CHUNK:
-                    _clear_idle(mb, m)
-                _accumulate(mb, False)
-                m = 0
+        nl = _living(sb, p, so, nk, live)
+        for c0 in range(0, nl, CHUNK):
+            m = min(CHUNK, nl - c0)
+            for i in range(m):
+                k = live[c0 + i]
+                idx[i] = k
+                _gather(state, sb, p, so, k, i, hb, mb, alive, rot3)
+            for h in range(CHUNK + m):
+                x = hb[H_D1 * _CH + h]
+                sn = 0.5 * hb[H_L2 * _CH + h] * (1.0 / x)  # as _eval_pass forms it
+                hb[H_X * _CH + h] = x
+                hb[H_SN * _CH + h] = sn
+                hb[H_CN * _CH + h] = math.sqrt(max(1.0 - sn * sn, 1e-300))
+                hb[H_TN * _CH + h] = hb[H_T1 * _CH + h]
+                hb[H_DL1 * _CH + h] = 0.0
+                hb[H_BAD * _CH + h] = 0.0
+            _outputs_pass(hb, CHUNK + m, kn, two_r, 0.0)
+            for i in range(m):
+                k = idx[i]
+                wk = weights[k] if wofs == 0 else state[p, wofs + k]
+                mb[M_WA * CHUNK + i] = wk if alive[i] else 0.0
+                mb[M_WB * CHUNK + i] = wk if alive[CHUNK + i] else 0.0
+            if scale > 0.0:
+                _gradual_pass(hb, mb, m, two_r, scale, False)
+            _weighted_pass(hb, mb, m, False, False)
+            if m < CHUNK:
+                _clear_idle(mb, m)
+            _accumulate(mb, False)
         _point_sums(mb, sig, tan, False)
         inv_vm = math.exp(state[p, 0]) / state[p, V0]
         for j in range(6):
