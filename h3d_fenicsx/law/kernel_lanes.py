@@ -63,6 +63,11 @@ from h3d_fenicsx.law.layout import (
 #: Meso-structures per chunk (lanes). The scratch of a chunk (about 100 KiB) stays in L2.
 CHUNK = 64
 _CH = 2 * CHUNK  # hexagon lanes per chunk
+#: Row strides of the scratches: a few lanes more than the lanes, so that the rows of a
+#: pass do not sit a power of two apart (which maps them onto the same cache sets and
+#: makes loads wait for unrelated stores: measured, 4K aliasing).
+_RH = _CH + 8
+_RM = CHUNK + 8
 
 # Rows of the hexagon scratch (each _CH wide): inputs, then the solve, then the outputs.
 (H_L1, H_L2, H_D1, H_T1, H_EN, H_EV, H_S, H_C, H_DL1, H_DL2, H_X, H_DX, H_SN, H_CN, H_TN,
@@ -96,31 +101,31 @@ GRADUAL_SPREAD = 0.3
 def _start_pass(hb, nh, kn, kt, mu, two_r):
     """Start angles (eq. 8), normal-projection increments and the elastic predictor."""
     for h in range(nh):
-        l1 = hb[H_L1 * _CH + h]
-        l2 = hb[H_L2 * _CH + h]
-        d1 = hb[H_D1 * _CH + h]
-        t1 = hb[H_T1 * _CH + h]
+        l1 = hb[H_L1 * _RH + h]
+        l2 = hb[H_L2 * _RH + h]
+        d1 = hb[H_D1 * _RH + h]
+        t1 = hb[H_T1 * _RH + h]
         s = 0.5 * l2 * (1.0 / d1)  # hexagon.start_angle
         c = math.sqrt(max(1.0 - s * s, 0.0))
-        dl1 = -hb[H_EN * _CH + h] * l1  # dl_i = -E_i l_i (contraction shortens)
-        dl2 = -hb[H_EV * _CH + h] * l2
-        hb[H_S * _CH + h] = s
-        hb[H_C * _CH + h] = c
-        hb[H_DL1 * _CH + h] = dl1
-        hb[H_DL2 * _CH + h] = dl2
-        hb[H_X * _CH + h] = predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
-        hb[H_BAD * _CH + h] = 0.0
+        dl1 = -hb[H_EN * _RH + h] * l1  # dl_i = -E_i l_i (contraction shortens)
+        dl2 = -hb[H_EV * _RH + h] * l2
+        hb[H_S * _RH + h] = s
+        hb[H_C * _RH + h] = c
+        hb[H_DL1 * _RH + h] = dl1
+        hb[H_DL2 * _RH + h] = dl2
+        hb[H_X * _RH + h] = predictor(dl1, dl2, d1, s, c, t1, kn, kt, mu, two_r, False, 0.0)
+        hb[H_BAD * _RH + h] = 0.0
 
 
 @numba.njit(**_JIT_INLINE)
 def _slide_predictor_pass(hb, nh, kn, kt, mu, two_r):
     """The predictor on the cone (eq. A4 with C_1) for packed sliding hexagons."""
     for h in range(nh):
-        d1 = hb[H_D1 * _CH + h]
-        hb[H_X * _CH + h] = predictor(hb[H_DL1 * _CH + h], hb[H_DL2 * _CH + h], d1,
-                                      hb[H_S * _CH + h], hb[H_C * _CH + h], hb[H_T1 * _CH + h],
-                                      kn, kt, mu, two_r, True, hb[H_XI * _CH + h])
-        hb[H_BAD * _CH + h] = 0.0
+        d1 = hb[H_D1 * _RH + h]
+        hb[H_X * _RH + h] = predictor(hb[H_DL1 * _RH + h], hb[H_DL2 * _RH + h], d1,
+                                      hb[H_S * _RH + h], hb[H_C * _RH + h], hb[H_T1 * _RH + h],
+                                      kn, kt, mu, two_r, True, hb[H_XI * _RH + h])
+        hb[H_BAD * _RH + h] = 0.0
 
 
 @numba.njit(**_JIT_INLINE)
@@ -130,12 +135,12 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
     step is applied to H_X; otherwise the end values at H_X are kept with the step."""
     tol = BALANCE_TOL * two_r
     for h in range(nh):
-        x = hb[H_X * _CH + h]
-        d1 = hb[H_D1 * _CH + h]
-        s = hb[H_S * _CH + h]
-        c = hb[H_C * _CH + h]
-        l1n = hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]
-        l2n = hb[H_L2 * _CH + h] + hb[H_DL2 * _CH + h]
+        x = hb[H_X * _RH + h]
+        d1 = hb[H_D1 * _RH + h]
+        s = hb[H_S * _RH + h]
+        c = hb[H_C * _RH + h]
+        l1n = hb[H_L1 * _RH + h] + hb[H_DL1 * _RH + h]
+        l2n = hb[H_L2 * _RH + h] + hb[H_DL2 * _RH + h]
         ix = 1.0 / x
         sn = 0.5 * l2n * ix
         q = 1.0 - sn * sn
@@ -143,48 +148,48 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
         q = max(q, 1e-300)
         cn = math.sqrt(q)
         if slide:
-            xi = hb[H_XI * _CH + h]
+            xi = hb[H_XI * _RH + h]
             tn = xi * mu * kn * (two_r - x)
             txc = -xi * mu * kn * cn
         else:
             ktd = kt * d1
-            tn = hb[H_T1 * _CH + h] + ktd * (sn * c - cn * s)
+            tn = hb[H_T1 * _RH + h] + ktd * (sn * c - cn * s)
             txc = -ktd * sn * (c * cn + s * sn) * ix
         r = kn * (two_r - l1n) + kn * cn * (3.0 * x - two_r) - tn * (1.0 + sn)
         rxc = (kn * (3.0 * q + (3.0 * x - two_r) * sn * sn * ix) - txc * (1.0 + sn)
                + tn * sn * cn * ix)
         dx = -r * cn / rxc
         if bad:
-            hb[H_BAD * _CH + h] = 1.0
+            hb[H_BAD * _RH + h] = 1.0
         if correct:
             # the scalar rule (hexagon.solve_balance): a correction below the
             # tolerance is not applied, the values belong to the iterate
-            hb[H_X * _CH + h] = x + dx if abs(dx) > tol else x
+            hb[H_X * _RH + h] = x + dx if abs(dx) > tol else x
         else:
-            hb[H_DX * _CH + h] = dx
-            hb[H_SN * _CH + h] = sn
-            hb[H_CN * _CH + h] = cn
-            hb[H_TN * _CH + h] = tn
-            hb[H_TXC * _CH + h] = txc
-            hb[H_RXC * _CH + h] = rxc
+            hb[H_DX * _RH + h] = dx
+            hb[H_SN * _RH + h] = sn
+            hb[H_CN * _RH + h] = cn
+            hb[H_TN * _RH + h] = tn
+            hb[H_TXC * _RH + h] = txc
+            hb[H_RXC * _RH + h] = rxc
 
 
 @numba.njit(**_JIT_INLINE)
 def _scalar_redo(hb, h, kn, kt, mu, two_r):
     """The scalar sub-step for one lane (Newton not converged, or the geometric limit)."""
-    l1 = hb[H_L1 * _CH + h]
-    l2 = hb[H_L2 * _CH + h]
+    l1 = hb[H_L1 * _RH + h]
+    l2 = hb[H_L2 * _RH + h]
     x, sn, cn, tn, slide, bad, rxc, txc = hex_step(
-        l1, l2, hb[H_DL1 * _CH + h], hb[H_DL2 * _CH + h], hb[H_D1 * _CH + h],
-        hb[H_S * _CH + h], hb[H_C * _CH + h], hb[H_T1 * _CH + h], kn, kt, mu, two_r)
-    hb[H_X * _CH + h] = x
-    hb[H_SN * _CH + h] = sn
-    hb[H_CN * _CH + h] = cn
-    hb[H_TN * _CH + h] = tn
-    hb[H_TXC * _CH + h] = txc
-    hb[H_RXC * _CH + h] = rxc
-    hb[H_SLIDE * _CH + h] = 1.0 if slide else 0.0
-    hb[H_BAD * _CH + h] = 1.0 if bad else 0.0
+        l1, l2, hb[H_DL1 * _RH + h], hb[H_DL2 * _RH + h], hb[H_D1 * _RH + h],
+        hb[H_S * _RH + h], hb[H_C * _RH + h], hb[H_T1 * _RH + h], kn, kt, mu, two_r)
+    hb[H_X * _RH + h] = x
+    hb[H_SN * _RH + h] = sn
+    hb[H_CN * _RH + h] = cn
+    hb[H_TN * _RH + h] = tn
+    hb[H_TXC * _RH + h] = txc
+    hb[H_RXC * _RH + h] = rxc
+    hb[H_SLIDE * _RH + h] = 1.0 if slide else 0.0
+    hb[H_BAD * _RH + h] = 1.0 if bad else 0.0
 
 
 #: Rows a packed sliding hexagon carries to the second scratch and back.
@@ -201,18 +206,18 @@ def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
     _eval_pass(hb, nh, kn, kt, mu, two_r, False, False)
     ns = 0
     for h in range(nh):
-        hb[H_SLIDE * _CH + h] = 0.0
+        hb[H_SLIDE * _RH + h] = 0.0
         if not alive[h]:
             continue
-        if hb[H_BAD * _CH + h] != 0.0 or not abs(hb[H_DX * _CH + h]) <= tol:
+        if hb[H_BAD * _RH + h] != 0.0 or not abs(hb[H_DX * _RH + h]) <= tol:
             _scalar_redo(hb, h, kn, kt, mu, two_r)
             continue
-        tn = hb[H_TN * _CH + h]
-        if abs(tn) > mu * kn * (two_r - hb[H_X * _CH + h]):  # Coulomb check on the trial
-            hb[H_XI * _CH + h] = 1.0 if tn >= 0.0 else -1.0
+        tn = hb[H_TN * _RH + h]
+        if abs(tn) > mu * kn * (two_r - hb[H_X * _RH + h]):  # Coulomb check on the trial
+            hb[H_XI * _RH + h] = 1.0 if tn >= 0.0 else -1.0
             for r in _SLIDE_IN:
-                zb[r * _CH + ns] = hb[r * _CH + h]
-            zb[H_LANE * _CH + ns] = h
+                zb[r * _RH + ns] = hb[r * _RH + h]
+            zb[H_LANE * _RH + ns] = h
             ns += 1
     if ns == 0:
         return
@@ -220,13 +225,13 @@ def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
     _eval_pass(zb, ns, kn, kt, mu, two_r, True, True)
     _eval_pass(zb, ns, kn, kt, mu, two_r, True, False)
     for z in range(ns):
-        h = int(zb[H_LANE * _CH + z])
-        hb[H_SLIDE * _CH + h] = 1.0
-        if zb[H_BAD * _CH + z] != 0.0 or not abs(zb[H_DX * _CH + z]) <= tol:
+        h = int(zb[H_LANE * _RH + z])
+        hb[H_SLIDE * _RH + h] = 1.0
+        if zb[H_BAD * _RH + z] != 0.0 or not abs(zb[H_DX * _RH + z]) <= tol:
             _scalar_redo(hb, h, kn, kt, mu, two_r)
             continue
         for r in _SLIDE_OUT:
-            hb[r * _CH + h] = zb[r * _CH + z]
+            hb[r * _RH + h] = zb[r * _RH + z]
 
 
 @numba.njit(**_JIT_INLINE)
@@ -234,20 +239,20 @@ def _outputs_pass(hb, nh, kn, two_r, open_tol):
     """Opening check (no fused multiply-adds: the overlaps are those of the scalar rule,
     to the bit) and meso-stress (17)."""
     for h in range(nh):
-        l1n = hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]
-        x = hb[H_X * _CH + h]
-        sn = hb[H_SN * _CH + h]
-        cn = hb[H_CN * _CH + h]
-        tn = hb[H_TN * _CH + h]
+        l1n = hb[H_L1 * _RH + h] + hb[H_DL1 * _RH + h]
+        x = hb[H_X * _RH + h]
+        sn = hb[H_SN * _RH + h]
+        cn = hb[H_CN * _RH + h]
+        tn = hb[H_TN * _RH + h]
         d2 = l1n - 2.0 * x * cn
         n1 = kn * (two_r - x)
         n2 = kn * (two_r - d2)
-        opened = (hb[H_BAD * _CH + h] != 0.0) | (two_r - x < open_tol) | (two_r - d2 < open_tol)
-        hb[H_OPEN * _CH + h] = 1.0 if opened else 0.0
+        opened = (hb[H_BAD * _RH + h] != 0.0) | (two_r - x < open_tol) | (two_r - d2 < open_tol)
+        hb[H_OPEN * _RH + h] = 1.0 if opened else 0.0
         a = 4.0 * x * (n1 * cn + tn * sn)  # eq. (17): 4 d1 (N1 cos + T1 sin)
         b = 4.0 * x * (n1 * sn - tn * cn)
-        hb[H_SNN * _CH + h] = a * cn + 2.0 * n2 * d2
-        hb[H_STT * _CH + h] = b * sn
+        hb[H_SNN * _RH + h] = a * cn + 2.0 * n2 * d2
+        hb[H_STT * _RH + h] = b * sn
 
 
 @numba.njit(**_JIT)
@@ -256,24 +261,24 @@ def _tangent_pass(hb, nh, kn, kt, two_r, gradual):
     zero start (one sub-step), then hexagon.stress_dir; with ``gradual`` also those of
     the distances d1 and d2 (for the weight of gradual buckling)."""
     for h in range(nh):
-        l1 = hb[H_L1 * _CH + h]
-        l2 = hb[H_L2 * _CH + h]
-        l1n = l1 + hb[H_DL1 * _CH + h]
-        x = hb[H_X * _CH + h]
-        sn = hb[H_SN * _CH + h]
-        cn = hb[H_CN * _CH + h]
-        tn = hb[H_TN * _CH + h]
+        l1 = hb[H_L1 * _RH + h]
+        l2 = hb[H_L2 * _RH + h]
+        l1n = l1 + hb[H_DL1 * _RH + h]
+        x = hb[H_X * _RH + h]
+        sn = hb[H_SN * _RH + h]
+        cn = hb[H_CN * _RH + h]
+        tn = hb[H_TN * _RH + h]
         d2 = l1n - 2.0 * x * cn
         n1 = kn * (two_r - x)
         n2 = kn * (two_r - d2)
-        d1 = hb[H_D1 * _CH + h]
-        s = hb[H_S * _CH + h]
-        c = hb[H_C * _CH + h]
+        d1 = hb[H_D1 * _RH + h]
+        s = hb[H_S * _RH + h]
+        c = hb[H_C * _RH + h]
         ix = 1.0 / x
         icn = 1.0 / cn
-        irx = -cn / hb[H_RXC * _CH + h]  # dx = -drx / R_x
-        tx = hb[H_TXC * _CH + h] * icn
-        elastic = hb[H_SLIDE * _CH + h] == 0.0
+        irx = -cn / hb[H_RXC * _RH + h]  # dx = -drx / R_x
+        tx = hb[H_TXC * _RH + h] * icn
+        elastic = hb[H_SLIDE * _RH + h] == 0.0
         # u = E_n: dl1' = -l1, l2 fixed (hexagon.hex_dir with a zero start)
         xu = kn * l1 * irx
         su = -sn * xu * ix
@@ -295,17 +300,17 @@ def _tangent_pass(hb, nh, kn, kt, two_r, gradual):
         ttu = (tu * x + tn * xu) * cn * sn + tn * x * (cu * sn + cn * su)
         ttv = (tv * x + tn * xv) * cn * sn + tn * x * (cv * sn + cn * sv)
         m2 = 2.0 * (n2 - kn * d2)
-        hb[H_GNU * _CH + h] = (4.0 * (-f1 * xu * cn * cn + 2.0 * n1x * cn * cu) + 4.0 * ttu
+        hb[H_GNU * _RH + h] = (4.0 * (-f1 * xu * cn * cn + 2.0 * n1x * cn * cu) + 4.0 * ttu
                                + m2 * dd2u)
-        hb[H_GNV * _CH + h] = (4.0 * (-f1 * xv * cn * cn + 2.0 * n1x * cn * cv) + 4.0 * ttv
+        hb[H_GNV * _RH + h] = (4.0 * (-f1 * xv * cn * cn + 2.0 * n1x * cn * cv) + 4.0 * ttv
                                + m2 * dd2v)
-        hb[H_GTU * _CH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
-        hb[H_GTV * _CH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
+        hb[H_GTU * _RH + h] = 4.0 * (-f1 * xu * sn * sn + 2.0 * n1x * sn * su) - 4.0 * ttu
+        hb[H_GTV * _RH + h] = 4.0 * (-f1 * xv * sn * sn + 2.0 * n1x * sn * sv) - 4.0 * ttv
         if gradual:
-            hb[H_XU * _CH + h] = xu
-            hb[H_XV * _CH + h] = xv
-            hb[H_D2U * _CH + h] = dd2u
-            hb[H_D2V * _CH + h] = dd2v
+            hb[H_XU * _RH + h] = xu
+            hb[H_XV * _RH + h] = xv
+            hb[H_D2U * _RH + h] = dd2u
+            hb[H_D2V * _RH + h] = dd2v
 
 
 @numba.njit(**_JIT_INLINE)
@@ -318,29 +323,29 @@ def _accumulate(mb, with_tangent):
     order the source fixes (:func:`_lane_sum`). Idle lanes carry zero terms."""
     for j in range(6):
         for i in range(CHUNK):
-            mb[(M_AS + j) * CHUNK + i] += (mb[(M_R + j) * CHUNK + i] * mb[M_S1 * CHUNK + i]
-                                           + mb[(M_R + 6 + j) * CHUNK + i] * mb[M_S2 * CHUNK + i]
-                                           + mb[(M_R + 12 + j) * CHUNK + i]
-                                           * mb[M_S3 * CHUNK + i])
+            mb[(M_AS + j) * _RM + i] += (mb[(M_R + j) * _RM + i] * mb[M_S1 * _RM + i]
+                                           + mb[(M_R + 6 + j) * _RM + i] * mb[M_S2 * _RM + i]
+                                           + mb[(M_R + 12 + j) * _RM + i]
+                                           * mb[M_S3 * _RM + i])
     if not with_tangent:
         return
     # d sigma / d ec = R^T G R: per lane H[., q] = G R[., q], then R[., j] . H[., q]
     # (g12, g21 are zero unless buckling is gradual)
     for q in range(6):
         for i in range(CHUNK):
-            r0 = mb[(M_R + q) * CHUNK + i]
-            r1 = mb[(M_R + 6 + q) * CHUNK + i]
-            r2 = mb[(M_R + 12 + q) * CHUNK + i]
-            h0 = (mb[M_G * CHUNK + i] * r0 + mb[(M_G + 1) * CHUNK + i] * r1
-                  + mb[(M_G + 2) * CHUNK + i] * r2)
-            h1 = (mb[(M_G + 3) * CHUNK + i] * r0 + mb[(M_G + 4) * CHUNK + i] * r1
-                  + mb[M_G12 * CHUNK + i] * r2)
-            h2 = (mb[(M_G + 5) * CHUNK + i] * r0 + mb[(M_G + 6) * CHUNK + i] * r2
-                  + mb[M_G21 * CHUNK + i] * r1)
+            r0 = mb[(M_R + q) * _RM + i]
+            r1 = mb[(M_R + 6 + q) * _RM + i]
+            r2 = mb[(M_R + 12 + q) * _RM + i]
+            h0 = (mb[M_G * _RM + i] * r0 + mb[(M_G + 1) * _RM + i] * r1
+                  + mb[(M_G + 2) * _RM + i] * r2)
+            h1 = (mb[(M_G + 3) * _RM + i] * r0 + mb[(M_G + 4) * _RM + i] * r1
+                  + mb[M_G12 * _RM + i] * r2)
+            h2 = (mb[(M_G + 5) * _RM + i] * r0 + mb[(M_G + 6) * _RM + i] * r2
+                  + mb[M_G21 * _RM + i] * r1)
             for j in range(6):
-                mb[(M_AT + 6 * j + q) * CHUNK + i] += (mb[(M_R + j) * CHUNK + i] * h0
-                                                       + mb[(M_R + 6 + j) * CHUNK + i] * h1
-                                                       + mb[(M_R + 12 + j) * CHUNK + i] * h2)
+                mb[(M_AT + 6 * j + q) * _RM + i] += (mb[(M_R + j) * _RM + i] * h0
+                                                       + mb[(M_R + 6 + j) * _RM + i] * h1
+                                                       + mb[(M_R + 12 + j) * _RM + i] * h2)
 
 
 @numba.njit(**_JIT_INLINE)
@@ -350,7 +355,7 @@ def _clear_idle(mb, m):
     for r in (M_S1, M_S2, M_S3, M_G, M_G + 1, M_G + 2, M_G + 3, M_G + 4, M_G + 5, M_G + 6,
               M_G12, M_G21):
         for i in range(m, CHUNK):
-            mb[r * CHUNK + i] = 0.0
+            mb[r * _RM + i] = 0.0
 
 
 @numba.njit(**_JIT_INLINE)
@@ -358,7 +363,7 @@ def _lane_sum(mb, row):
     """The sum of a lane accumulator: four partial sums of the lanes i = 0, 1, 2, 3
     (mod 4) added pairwise, an order fixed by the source (no fast-math flag: the
     compiler may pack it into one vector, never reorder it)."""
-    o = row * CHUNK
+    o = row * _RM
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -381,7 +386,7 @@ def _point_sums(mb, sig, tan, with_tangent):
         for j in range(6):
             for q in range(6):
                 tan[j, q] = _lane_sum(mb, M_AT + 6 * j + q)
-    for i in range(M_AS * CHUNK, _NM * CHUNK):
+    for i in range(M_AS * _RM, _NM * _RM):
         mb[i] = 0.0
 
 
@@ -392,43 +397,43 @@ def _weighted_pass(hb, mb, m, with_tangent, gradual):
     derivative of the weights too (:func:`_gradual_pass`)."""
     for i in range(m):
         b = CHUNK + i
-        wa = mb[M_WA * CHUNK + i]
-        wb = mb[M_WB * CHUNK + i]
-        mb[M_S1 * CHUNK + i] = wa * hb[H_SNN * _CH + i] + wb * hb[H_SNN * _CH + b]
-        mb[M_S2 * CHUNK + i] = wa * hb[H_STT * _CH + i]
-        mb[M_S3 * CHUNK + i] = wb * hb[H_STT * _CH + b]
+        wa = mb[M_WA * _RM + i]
+        wb = mb[M_WB * _RM + i]
+        mb[M_S1 * _RM + i] = wa * hb[H_SNN * _RH + i] + wb * hb[H_SNN * _RH + b]
+        mb[M_S2 * _RM + i] = wa * hb[H_STT * _RH + i]
+        mb[M_S3 * _RM + i] = wb * hb[H_STT * _RH + b]
     if with_tangent:
         for i in range(m):
             b = CHUNK + i
-            wa = mb[M_WA * CHUNK + i]
-            wb = mb[M_WB * CHUNK + i]
-            mb[M_G * CHUNK + i] = wa * hb[H_GNU * _CH + i] + wb * hb[H_GNU * _CH + b]
-            mb[(M_G + 1) * CHUNK + i] = wa * hb[H_GNV * _CH + i]
-            mb[(M_G + 2) * CHUNK + i] = wb * hb[H_GNV * _CH + b]
-            mb[(M_G + 3) * CHUNK + i] = wa * hb[H_GTU * _CH + i]
-            mb[(M_G + 4) * CHUNK + i] = wa * hb[H_GTV * _CH + i]
-            mb[(M_G + 5) * CHUNK + i] = wb * hb[H_GTU * _CH + b]
-            mb[(M_G + 6) * CHUNK + i] = wb * hb[H_GTV * _CH + b]
+            wa = mb[M_WA * _RM + i]
+            wb = mb[M_WB * _RM + i]
+            mb[M_G * _RM + i] = wa * hb[H_GNU * _RH + i] + wb * hb[H_GNU * _RH + b]
+            mb[(M_G + 1) * _RM + i] = wa * hb[H_GNV * _RH + i]
+            mb[(M_G + 2) * _RM + i] = wb * hb[H_GNV * _RH + b]
+            mb[(M_G + 3) * _RM + i] = wa * hb[H_GTU * _RH + i]
+            mb[(M_G + 4) * _RM + i] = wa * hb[H_GTV * _RH + i]
+            mb[(M_G + 5) * _RM + i] = wb * hb[H_GTU * _RH + b]
+            mb[(M_G + 6) * _RM + i] = wb * hb[H_GTV * _RH + b]
     if with_tangent and gradual:
         for i in range(m):
             b = CHUNK + i
-            sp = mb[M_SP * CHUNK + i]
-            ta = hb[H_STT * _CH + i] if mb[M_WA * CHUNK + i] > 0.0 else 0.0
-            tb = hb[H_STT * _CH + b] if mb[M_WB * CHUNK + i] > 0.0 else 0.0
-            sn = ((hb[H_SNN * _CH + i] if mb[M_WA * CHUNK + i] > 0.0 else 0.0)
-                  + (hb[H_SNN * _CH + b] if mb[M_WB * CHUNK + i] > 0.0 else 0.0))
-            qn = sp * mb[M_QN * CHUNK + i]
-            qt = sp * mb[M_QT * CHUNK + i]
-            qw = sp * mb[M_QW * CHUNK + i]
-            mb[M_G * CHUNK + i] += sn * qn
-            mb[(M_G + 1) * CHUNK + i] += sn * qt
-            mb[(M_G + 2) * CHUNK + i] += sn * qw
-            mb[(M_G + 3) * CHUNK + i] += ta * qn
-            mb[(M_G + 4) * CHUNK + i] += ta * qt
-            mb[M_G12 * CHUNK + i] = ta * qw
-            mb[(M_G + 5) * CHUNK + i] += tb * qn
-            mb[M_G21 * CHUNK + i] = tb * qt
-            mb[(M_G + 6) * CHUNK + i] += tb * qw
+            sp = mb[M_SP * _RM + i]
+            ta = hb[H_STT * _RH + i] if mb[M_WA * _RM + i] > 0.0 else 0.0
+            tb = hb[H_STT * _RH + b] if mb[M_WB * _RM + i] > 0.0 else 0.0
+            sn = ((hb[H_SNN * _RH + i] if mb[M_WA * _RM + i] > 0.0 else 0.0)
+                  + (hb[H_SNN * _RH + b] if mb[M_WB * _RM + i] > 0.0 else 0.0))
+            qn = sp * mb[M_QN * _RM + i]
+            qt = sp * mb[M_QT * _RM + i]
+            qw = sp * mb[M_QW * _RM + i]
+            mb[M_G * _RM + i] += sn * qn
+            mb[(M_G + 1) * _RM + i] += sn * qt
+            mb[(M_G + 2) * _RM + i] += sn * qw
+            mb[(M_G + 3) * _RM + i] += ta * qn
+            mb[(M_G + 4) * _RM + i] += ta * qt
+            mb[M_G12 * _RM + i] = ta * qw
+            mb[(M_G + 5) * _RM + i] += tb * qn
+            mb[M_G21 * _RM + i] = tb * qt
+            mb[(M_G + 6) * _RM + i] += tb * qw
 
 
 @numba.njit(**_JIT_INLINE)
@@ -443,36 +448,36 @@ def _gradual_pass(hb, mb, m, two_r, scale, with_tangent):
     that they vectorise like the others."""
     inv = 1.0 / scale
     for h in range(CHUNK + m):  # per hexagon: its weaker contact (ties: contact 1)
-        x = hb[H_X * _CH + h]
+        x = hb[H_X * _RH + h]
         o1 = two_r - x
         # contact 2 (4), eq. (8) along n, formed as _outputs_pass forms it
-        o2 = two_r - ((hb[H_L1 * _CH + h] + hb[H_DL1 * _CH + h]) - 2.0 * x * hb[H_CN * _CH + h])
-        hb[H_DMIN * _CH + h] = min(o1, o2)
-        hb[H_W2 * _CH + h] = 1.0 if o2 < o1 else 0.0
+        o2 = two_r - ((hb[H_L1 * _RH + h] + hb[H_DL1 * _RH + h]) - 2.0 * x * hb[H_CN * _RH + h])
+        hb[H_DMIN * _RH + h] = min(o1, o2)
+        hb[H_W2 * _RH + h] = 1.0 if o2 < o1 else 0.0
     for i in range(m):
         b = CHUNK + i
-        wa = mb[M_WA * CHUNK + i]
-        wb = mb[M_WB * CHUNK + i]
-        da = hb[H_DMIN * _CH + i] if wa > 0.0 else math.inf
-        db = hb[H_DMIN * _CH + b] if wb > 0.0 else math.inf
-        bad = ((wa > 0.0) & (hb[H_OPEN * _CH + i] != 0.0)) | (
-            (wb > 0.0) & (hb[H_OPEN * _CH + b] != 0.0))
+        wa = mb[M_WA * _RM + i]
+        wb = mb[M_WB * _RM + i]
+        da = hb[H_DMIN * _RH + i] if wa > 0.0 else math.inf
+        db = hb[H_DMIN * _RH + b] if wb > 0.0 else math.inf
+        bad = ((wa > 0.0) & (hb[H_OPEN * _RH + i] != 0.0)) | (
+            (wb > 0.0) & (hb[H_OPEN * _RH + b] != 0.0))
         xc = min(max(min(da, db) * inv, 0.0), 1.0)
         sx = 0.0 if bad else xc * xc * (3.0 - 2.0 * xc)
-        mb[M_WA * CHUNK + i] = wa * sx
-        mb[M_WB * CHUNK + i] = wb * sx
+        mb[M_WA * _RM + i] = wa * sx
+        mb[M_WB * _RM + i] = wb * sx
         if with_tangent:  # 6 x (1 - x) vanishes outside (0, 1)
-            mb[M_SP * CHUNK + i] = 0.0 if bad else max(wa, wb) * 6.0 * xc * (1.0 - xc) * inv
-            two_a = hb[H_W2 * _CH + i] != 0.0
-            two_b = hb[H_W2 * _CH + b] != 0.0
-            ua = -(hb[H_D2U * _CH + i] if two_a else hb[H_XU * _CH + i])
-            va = -(hb[H_D2V * _CH + i] if two_a else hb[H_XV * _CH + i])
-            ub = -(hb[H_D2U * _CH + b] if two_b else hb[H_XU * _CH + b])
-            vb = -(hb[H_D2V * _CH + b] if two_b else hb[H_XV * _CH + b])
+            mb[M_SP * _RM + i] = 0.0 if bad else max(wa, wb) * 6.0 * xc * (1.0 - xc) * inv
+            two_a = hb[H_W2 * _RH + i] != 0.0
+            two_b = hb[H_W2 * _RH + b] != 0.0
+            ua = -(hb[H_D2U * _RH + i] if two_a else hb[H_XU * _RH + i])
+            va = -(hb[H_D2V * _RH + i] if two_a else hb[H_XV * _RH + i])
+            ub = -(hb[H_D2U * _RH + b] if two_b else hb[H_XU * _RH + b])
+            vb = -(hb[H_D2V * _RH + b] if two_b else hb[H_XV * _RH + b])
             in_b = db < da  # (ties: hexagon A)
-            mb[M_QN * CHUNK + i] = ub if in_b else ua
-            mb[M_QT * CHUNK + i] = 0.0 if in_b else va
-            mb[M_QW * CHUNK + i] = vb if in_b else 0.0
+            mb[M_QN * _RM + i] = ub if in_b else ua
+            mb[M_QT * _RM + i] = 0.0 if in_b else va
+            mb[M_QW * _RM + i] = vb if in_b else 0.0
 
 @numba.njit(**_JIT_INLINE)
 def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
@@ -484,16 +489,16 @@ def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
     alive[i] = (st & BUCKLED_A) == 0
     alive[b] = (st & BUCKLED_B) == 0
     l1 = state0[p, b0 + L1]
-    hb[H_L1 * _CH + i] = l1
-    hb[H_L2 * _CH + i] = state0[p, b0 + L2]
-    hb[H_D1 * _CH + i] = state0[p, b0 + D1]
-    hb[H_T1 * _CH + i] = state0[p, b0 + T1]
-    hb[H_L1 * _CH + b] = l1
-    hb[H_L2 * _CH + b] = state0[p, b0 + L3]
-    hb[H_D1 * _CH + b] = state0[p, b0 + D3]
-    hb[H_T1 * _CH + b] = state0[p, b0 + T3]
+    hb[H_L1 * _RH + i] = l1
+    hb[H_L2 * _RH + i] = state0[p, b0 + L2]
+    hb[H_D1 * _RH + i] = state0[p, b0 + D1]
+    hb[H_T1 * _RH + i] = state0[p, b0 + T1]
+    hb[H_L1 * _RH + b] = l1
+    hb[H_L2 * _RH + b] = state0[p, b0 + L3]
+    hb[H_D1 * _RH + b] = state0[p, b0 + D3]
+    hb[H_T1 * _RH + b] = state0[p, b0 + T3]
     for r in range(18):
-        mb[(M_R + r) * CHUNK + i] = rot3[k, r]
+        mb[(M_R + r) * _RM + i] = rot3[k, r]
 
 
 @numba.njit(**_JIT_INLINE)
@@ -519,19 +524,19 @@ def _strain_pass(hb, mb, m, ec):
     e4 = ec[4]
     e5 = ec[5]
     for i in range(m):
-        en = (mb[M_R * CHUNK + i] * e0 + mb[(M_R + 1) * CHUNK + i] * e1
-              + mb[(M_R + 2) * CHUNK + i] * e2 + mb[(M_R + 3) * CHUNK + i] * e3
-              + mb[(M_R + 4) * CHUNK + i] * e4 + mb[(M_R + 5) * CHUNK + i] * e5)
-        et = (mb[(M_R + 6) * CHUNK + i] * e0 + mb[(M_R + 7) * CHUNK + i] * e1
-              + mb[(M_R + 8) * CHUNK + i] * e2 + mb[(M_R + 9) * CHUNK + i] * e3
-              + mb[(M_R + 10) * CHUNK + i] * e4 + mb[(M_R + 11) * CHUNK + i] * e5)
-        ew = (mb[(M_R + 12) * CHUNK + i] * e0 + mb[(M_R + 13) * CHUNK + i] * e1
-              + mb[(M_R + 14) * CHUNK + i] * e2 + mb[(M_R + 15) * CHUNK + i] * e3
-              + mb[(M_R + 16) * CHUNK + i] * e4 + mb[(M_R + 17) * CHUNK + i] * e5)
-        hb[H_EN * _CH + i] = en
-        hb[H_EN * _CH + CHUNK + i] = en
-        hb[H_EV * _CH + i] = et
-        hb[H_EV * _CH + CHUNK + i] = ew
+        en = (mb[M_R * _RM + i] * e0 + mb[(M_R + 1) * _RM + i] * e1
+              + mb[(M_R + 2) * _RM + i] * e2 + mb[(M_R + 3) * _RM + i] * e3
+              + mb[(M_R + 4) * _RM + i] * e4 + mb[(M_R + 5) * _RM + i] * e5)
+        et = (mb[(M_R + 6) * _RM + i] * e0 + mb[(M_R + 7) * _RM + i] * e1
+              + mb[(M_R + 8) * _RM + i] * e2 + mb[(M_R + 9) * _RM + i] * e3
+              + mb[(M_R + 10) * _RM + i] * e4 + mb[(M_R + 11) * _RM + i] * e5)
+        ew = (mb[(M_R + 12) * _RM + i] * e0 + mb[(M_R + 13) * _RM + i] * e1
+              + mb[(M_R + 14) * _RM + i] * e2 + mb[(M_R + 15) * _RM + i] * e3
+              + mb[(M_R + 16) * _RM + i] * e4 + mb[(M_R + 17) * _RM + i] * e5)
+        hb[H_EN * _RH + i] = en
+        hb[H_EN * _RH + CHUNK + i] = en
+        hb[H_EV * _RH + i] = et
+        hb[H_EV * _RH + CHUNK + i] = ew
 
 
 @numba.njit(**_JIT_INLINE)
@@ -545,33 +550,33 @@ def _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weight
         alive_a = alive[i]
         alive_b = alive[b]
         st, alive_a, alive_b = opening_rule(
-            st, alive_a, alive_b, alive_a and hb[H_OPEN * _CH + i] != 0.0,
-            alive_b and hb[H_OPEN * _CH + b] != 0.0, hexagon_wise, event_mode)
-        if alive_a and hb[H_SLIDE * _CH + i] != 0.0:
+            st, alive_a, alive_b, alive_a and hb[H_OPEN * _RH + i] != 0.0,
+            alive_b and hb[H_OPEN * _RH + b] != 0.0, hexagon_wise, event_mode)
+        if alive_a and hb[H_SLIDE * _RH + i] != 0.0:
             st |= SLIDE_A
-        if alive_b and hb[H_SLIDE * _CH + b] != 0.0:
+        if alive_b and hb[H_SLIDE * _RH + b] != 0.0:
             st |= SLIDE_B
         sb1[p, so + k] = np.uint8(st)
         b1 = NX + NFIELDS * k
-        state1[p, b1 + L1] = hb[H_L1 * _CH + i] + hb[H_DL1 * _CH + i]
-        state1[p, b1 + L2] = hb[H_L2 * _CH + i] + hb[H_DL2 * _CH + i]
-        state1[p, b1 + L3] = hb[H_L2 * _CH + b] + hb[H_DL2 * _CH + b]
+        state1[p, b1 + L1] = hb[H_L1 * _RH + i] + hb[H_DL1 * _RH + i]
+        state1[p, b1 + L2] = hb[H_L2 * _RH + i] + hb[H_DL2 * _RH + i]
+        state1[p, b1 + L3] = hb[H_L2 * _RH + b] + hb[H_DL2 * _RH + b]
         # a hexagon buckled before the step keeps its contact values
         if alive[i]:
-            state1[p, b1 + D1] = hb[H_X * _CH + i]
-            state1[p, b1 + T1] = hb[H_TN * _CH + i]
+            state1[p, b1 + D1] = hb[H_X * _RH + i]
+            state1[p, b1 + T1] = hb[H_TN * _RH + i]
         else:
-            state1[p, b1 + D1] = hb[H_D1 * _CH + i]
-            state1[p, b1 + T1] = hb[H_T1 * _CH + i]
+            state1[p, b1 + D1] = hb[H_D1 * _RH + i]
+            state1[p, b1 + T1] = hb[H_T1 * _RH + i]
         if alive[b]:
-            state1[p, b1 + D3] = hb[H_X * _CH + b]
-            state1[p, b1 + T3] = hb[H_TN * _CH + b]
+            state1[p, b1 + D3] = hb[H_X * _RH + b]
+            state1[p, b1 + T3] = hb[H_TN * _RH + b]
         else:
-            state1[p, b1 + D3] = hb[H_D1 * _CH + b]
-            state1[p, b1 + T3] = hb[H_T1 * _CH + b]
+            state1[p, b1 + D3] = hb[H_D1 * _RH + b]
+            state1[p, b1 + T3] = hb[H_T1 * _RH + b]
         wk = weights[k] if wofs == 0 else state0[p, wofs + k]
-        mb[M_WA * CHUNK + i] = wk if alive_a else 0.0
-        mb[M_WB * CHUNK + i] = wk if alive_b else 0.0
+        mb[M_WA * _RM + i] = wk if alive_a else 0.0
+        mb[M_WB * _RM + i] = wk if alive_b else 0.0
 
 
 def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, mu, two_r,
@@ -590,9 +595,9 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
     sb1 = state1.view(np.uint8)
     so = _sofs(nk)
     for p in numba.prange(n):
-        hb = np.zeros(_NH * _CH)
-        zb = np.zeros(_NH * _CH)
-        mb = np.zeros(_NM * CHUNK)
+        hb = np.zeros(_NH * _RH)
+        zb = np.zeros(_NH * _RH)
+        mb = np.zeros(_NM * _RM)
         idx = np.zeros(CHUNK, dtype=np.int64)
         live = np.empty(nk, dtype=np.int64)
         alive = np.zeros(_CH, dtype=np.bool_)
@@ -647,8 +652,8 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
     nk = weights.shape[0]
     sb = state.view(np.uint8)
     so = _sofs(nk)
-    hb = np.zeros(_NH * _CH)
-    mb = np.zeros(_NM * CHUNK)
+    hb = np.zeros(_NH * _RH)
+    mb = np.zeros(_NM * _RM)
     idx = np.zeros(CHUNK, dtype=np.int64)
     live = np.empty(nk, dtype=np.int64)
     alive = np.zeros(_CH, dtype=np.bool_)
@@ -664,20 +669,20 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
                 idx[i] = k
                 _gather(state, sb, p, so, k, i, hb, mb, alive, rot3)
             for h in range(CHUNK + m):
-                x = hb[H_D1 * _CH + h]
-                sn = 0.5 * hb[H_L2 * _CH + h] * (1.0 / x)  # as _eval_pass forms it
-                hb[H_X * _CH + h] = x
-                hb[H_SN * _CH + h] = sn
-                hb[H_CN * _CH + h] = math.sqrt(max(1.0 - sn * sn, 1e-300))
-                hb[H_TN * _CH + h] = hb[H_T1 * _CH + h]
-                hb[H_DL1 * _CH + h] = 0.0
-                hb[H_BAD * _CH + h] = 0.0
+                x = hb[H_D1 * _RH + h]
+                sn = 0.5 * hb[H_L2 * _RH + h] * (1.0 / x)  # as _eval_pass forms it
+                hb[H_X * _RH + h] = x
+                hb[H_SN * _RH + h] = sn
+                hb[H_CN * _RH + h] = math.sqrt(max(1.0 - sn * sn, 1e-300))
+                hb[H_TN * _RH + h] = hb[H_T1 * _RH + h]
+                hb[H_DL1 * _RH + h] = 0.0
+                hb[H_BAD * _RH + h] = 0.0
             _outputs_pass(hb, CHUNK + m, kn, two_r, 0.0)
             for i in range(m):
                 k = idx[i]
                 wk = weights[k] if wofs == 0 else state[p, wofs + k]
-                mb[M_WA * CHUNK + i] = wk if alive[i] else 0.0
-                mb[M_WB * CHUNK + i] = wk if alive[CHUNK + i] else 0.0
+                mb[M_WA * _RM + i] = wk if alive[i] else 0.0
+                mb[M_WB * _RM + i] = wk if alive[CHUNK + i] else 0.0
             if scale > 0.0:
                 _gradual_pass(hb, mb, m, two_r, scale, False)
             _weighted_pass(hb, mb, m, False, False)
