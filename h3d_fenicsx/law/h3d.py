@@ -114,8 +114,8 @@ class H3DMaterial(Material):
             if self.renews else "") + (
             "; mean overlap at the last renewal (1)" if self.rearranges else "")
         self._rot = oset.mandel_rotations()
-        #: Rows n n, t t, w w of each rotation, ``[K, 18]`` (the vectorised kernel's).
-        self._rot3 = np.ascontiguousarray(self._rot[:, :3, :].reshape(k, 18))
+        #: Rows n n, t t, w w of the rotations in blocks (the vectorised kernel's table).
+        self._rot3 = _lanes.rotation_blocks(self._rot)
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))
         self._two_r = 2.0 * params.r_g

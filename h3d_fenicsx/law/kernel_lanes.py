@@ -60,7 +60,7 @@ from h3d_fenicsx.law.layout import (
     V0,
 )
 
-#: Meso-structures per chunk (lanes). The scratch of a chunk (about 100 KiB) stays in L2.
+#: Meso-structures per chunk (lanes). The scratches of a chunk (about 100 KiB) stay in L2.
 CHUNK = 64
 _CH = 2 * CHUNK  # hexagon lanes per chunk
 #: Row strides of the scratches: a few lanes more than the lanes, so that the rows of a
@@ -69,21 +69,21 @@ _CH = 2 * CHUNK  # hexagon lanes per chunk
 _RH = _CH + 8
 _RM = CHUNK + 8
 
-# Rows of the hexagon scratch (each _CH wide): inputs, then the solve, then the outputs.
+# Rows of the hexagon scratch (_CH lanes, stride _RH): inputs, the solve, the outputs.
 (H_L1, H_L2, H_D1, H_T1, H_EN, H_EV, H_S, H_C, H_DL1, H_DL2, H_X, H_DX, H_SN, H_CN, H_TN,
  H_TXC, H_RXC, H_SLIDE, H_XI, H_BAD, H_OPEN, H_SNN, H_STT, H_GNU, H_GNV, H_GTU, H_GTV,
- H_LANE, H_XU, H_XV, H_D2U, H_D2V, H_DMIN, H_W2) = range(34)
-_NH = 34
-# Rows of the meso scratch (each CHUNK wide).
+ H_LANE, H_XU, H_XV, H_D2U, H_D2V, H_DMIN, H_W2, H_ATT) = range(35)
+_NH = 35
+# Rows of the meso scratch (CHUNK lanes, stride _RM). The rotation rows of a chunk are
+# apart (:func:`_rotation_rows`).
 M_WA, M_WB, M_S1, M_S2, M_S3 = range(5)  # weights of the living hexagons, local stress
 M_G = 5     # 7 rows: g00 g01 g02 g10 g11 g20 g22 (weighted)
-M_R = 12    # 18 rows: the rotation rows R[a, j], a = 0..2 (n n, t t, w w), j = 0..5
 # Gradual buckling: g12 g21 (the coupling through the weakest contact), the weight's
 # derivative w dS/d delta_min, and d delta_min / d(E_n, E_t, E_w) of the meso-structure.
-M_G12, M_G21, M_SP, M_QN, M_QT, M_QW = range(30, 36)
-M_AS = 36   # 6 rows: lane accumulators of the sums (16)
-M_AT = 42   # 36 rows: lane accumulators of their derivative, entry (j, q) at row 42 + 6 j + q
-_NM = 78
+M_G12, M_G21, M_SP, M_QN, M_QT, M_QW = range(12, 18)
+M_AS = 18   # 6 rows: lane accumulators of the sums (16)
+M_AT = 24   # 36 rows: lane accumulators of their derivative, entry (j, q) at row 24 + 6 j + q
+_NM = 60
 
 #: Gradual buckling (volumetric mechanism ``rearrangement``): the spread rho of the
 #: buckling thresholds of a meso-structure's population, as a fraction of the mean
@@ -175,6 +175,19 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
 
 
 @numba.njit(**_JIT_INLINE)
+def _attention_pass(hb, nh, kn, mu, two_r):
+    """``H_ATT``: the lanes the elastic passes cannot finish (the geometric limit,
+    Newton not converged, or the Coulomb check violated on the trial), so that the
+    scalar loop of :func:`_solve_lanes` skips the others at the cost of one test."""
+    tol = BALANCE_TOL * two_r
+    for h in range(nh):
+        att = ((hb[H_BAD * _RH + h] != 0.0) | (not abs(hb[H_DX * _RH + h]) <= tol)
+               | (abs(hb[H_TN * _RH + h]) > mu * kn * (two_r - hb[H_X * _RH + h])))
+        hb[H_ATT * _RH + h] = 1.0 if att else 0.0
+        hb[H_SLIDE * _RH + h] = 0.0
+
+
+@numba.njit(**_JIT_INLINE)
 def _scalar_redo(hb, h, kn, kt, mu, two_r):
     """The scalar sub-step for one lane (Newton not converged, or the geometric limit)."""
     l1 = hb[H_L1 * _RH + h]
@@ -204,10 +217,10 @@ def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
     _start_pass(hb, nh, kn, kt, mu, two_r)
     _eval_pass(hb, nh, kn, kt, mu, two_r, False, True)
     _eval_pass(hb, nh, kn, kt, mu, two_r, False, False)
+    _attention_pass(hb, nh, kn, mu, two_r)
     ns = 0
     for h in range(nh):
-        hb[H_SLIDE * _RH + h] = 0.0
-        if not alive[h]:
+        if hb[H_ATT * _RH + h] == 0.0 or not alive[h]:
             continue
         if hb[H_BAD * _RH + h] != 0.0 or not abs(hb[H_DX * _RH + h]) <= tol:
             _scalar_redo(hb, h, kn, kt, mu, two_r)
@@ -314,7 +327,7 @@ def _tangent_pass(hb, nh, kn, kt, two_r, gradual):
 
 
 @numba.njit(**_JIT_INLINE)
-def _accumulate(mb, with_tangent):
+def _accumulate(mb, rb, with_tangent):
     """Add the chunk's terms of the average (16), and of its derivative, to the lane
     accumulators ``M_AS`` (6 rows) and ``M_AT`` (36 rows, entry (j, q) at 6 j + q): lane
     i of a row sums the terms of the lanes i of every chunk of the point. Elementwise
@@ -323,9 +336,9 @@ def _accumulate(mb, with_tangent):
     order the source fixes (:func:`_lane_sum`). Idle lanes carry zero terms."""
     for j in range(6):
         for i in range(CHUNK):
-            mb[(M_AS + j) * _RM + i] += (mb[(M_R + j) * _RM + i] * mb[M_S1 * _RM + i]
-                                           + mb[(M_R + 6 + j) * _RM + i] * mb[M_S2 * _RM + i]
-                                           + mb[(M_R + 12 + j) * _RM + i]
+            mb[(M_AS + j) * _RM + i] += (rb[j * CHUNK + i] * mb[M_S1 * _RM + i]
+                                           + rb[(6 + j) * CHUNK + i] * mb[M_S2 * _RM + i]
+                                           + rb[(12 + j) * CHUNK + i]
                                            * mb[M_S3 * _RM + i])
     if not with_tangent:
         return
@@ -333,9 +346,9 @@ def _accumulate(mb, with_tangent):
     # (g12, g21 are zero unless buckling is gradual)
     for q in range(6):
         for i in range(CHUNK):
-            r0 = mb[(M_R + q) * _RM + i]
-            r1 = mb[(M_R + 6 + q) * _RM + i]
-            r2 = mb[(M_R + 12 + q) * _RM + i]
+            r0 = rb[q * CHUNK + i]
+            r1 = rb[(6 + q) * CHUNK + i]
+            r2 = rb[(12 + q) * CHUNK + i]
             h0 = (mb[M_G * _RM + i] * r0 + mb[(M_G + 1) * _RM + i] * r1
                   + mb[(M_G + 2) * _RM + i] * r2)
             h1 = (mb[(M_G + 3) * _RM + i] * r0 + mb[(M_G + 4) * _RM + i] * r1
@@ -343,9 +356,9 @@ def _accumulate(mb, with_tangent):
             h2 = (mb[(M_G + 5) * _RM + i] * r0 + mb[(M_G + 6) * _RM + i] * r2
                   + mb[M_G21 * _RM + i] * r1)
             for j in range(6):
-                mb[(M_AT + 6 * j + q) * _RM + i] += (mb[(M_R + j) * _RM + i] * h0
-                                                       + mb[(M_R + 6 + j) * _RM + i] * h1
-                                                       + mb[(M_R + 12 + j) * _RM + i] * h2)
+                mb[(M_AT + 6 * j + q) * _RM + i] += (rb[j * CHUNK + i] * h0
+                                                       + rb[(6 + j) * CHUNK + i] * h1
+                                                       + rb[(12 + j) * CHUNK + i] * h2)
 
 
 @numba.njit(**_JIT_INLINE)
@@ -480,9 +493,8 @@ def _gradual_pass(hb, mb, m, two_r, scale, with_tangent):
             mb[M_QW * _RM + i] = vb if in_b else 0.0
 
 @numba.njit(**_JIT_INLINE)
-def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
-    """Meso-structure k of point p into lane i of the chunk (hexagon B at lane CHUNK + i):
-    fields and rotation rows."""
+def _gather(state0, sb0, p, so, k, i, hb, alive):
+    """Meso-structure k of point p into lane i of the chunk (hexagon B at lane CHUNK + i)."""
     b0 = NX + NFIELDS * k
     st = sb0[p, so + k]
     b = CHUNK + i
@@ -497,8 +509,35 @@ def _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3):
     hb[H_L2 * _RH + b] = state0[p, b0 + L3]
     hb[H_D1 * _RH + b] = state0[p, b0 + D3]
     hb[H_T1 * _RH + b] = state0[p, b0 + T3]
+
+
+@numba.njit(**_JIT_INLINE)
+def _rotation_rows(rot3, live, c0, m, rs):
+    """The rotation rows of the chunk ``live[c0:c0 + m]``, ``[18 CHUNK]`` (row 6 a + j:
+    R[a, j] of each lane). A chunk that is a whole block of the table (no buckled
+    meso-structure in it: the common case) reads the table itself; otherwise its rows
+    are gathered into the scratch ``rs``."""
+    k0 = live[c0]
+    if k0 % CHUNK == 0 and live[c0 + m - 1] - k0 == m - 1:
+        return rot3[k0 // CHUNK]
     for r in range(18):
-        mb[(M_R + r) * _RM + i] = rot3[k, r]
+        for i in range(m):
+            k = live[c0 + i]
+            rs[r * CHUNK + i] = rot3[k // CHUNK, r * CHUNK + k % CHUNK]
+    return rs
+
+
+def rotation_blocks(rot):
+    """The vectorised kernel's table of rotations: the first three rows of each Mandel
+    rotation ``rot[K, 6, 6]`` (n n, t t, w w) in blocks of CHUNK meso-structures,
+    ``[ceil(K / CHUNK), 18 CHUNK]``: row 6 a + j of block b holds R_k[a, j] of the
+    meso-structures k = b CHUNK + i (zero past K)."""
+    k = rot.shape[0]
+    nb = -(-k // CHUNK)
+    r3 = np.zeros((nb * CHUNK, 18))
+    r3[:k] = rot[:, :3, :].reshape(k, 18)
+    blocks = r3.reshape(nb, CHUNK, 18).transpose(0, 2, 1).reshape(nb, 18 * CHUNK)
+    return np.ascontiguousarray(blocks)
 
 
 @numba.njit(**_JIT_INLINE)
@@ -514,7 +553,7 @@ def _living(sb, p, so, nk, out):
 
 
 @numba.njit(**_JIT_INLINE)
-def _strain_pass(hb, mb, m, ec):
+def _strain_pass(hb, rb, m, ec):
     """Local normal strains of the chunk's lanes, E_a = R[a, :] ec (compression +):
     E_n for both hexagons, E_t for A, E_w for B."""
     e0 = ec[0]
@@ -524,15 +563,15 @@ def _strain_pass(hb, mb, m, ec):
     e4 = ec[4]
     e5 = ec[5]
     for i in range(m):
-        en = (mb[M_R * _RM + i] * e0 + mb[(M_R + 1) * _RM + i] * e1
-              + mb[(M_R + 2) * _RM + i] * e2 + mb[(M_R + 3) * _RM + i] * e3
-              + mb[(M_R + 4) * _RM + i] * e4 + mb[(M_R + 5) * _RM + i] * e5)
-        et = (mb[(M_R + 6) * _RM + i] * e0 + mb[(M_R + 7) * _RM + i] * e1
-              + mb[(M_R + 8) * _RM + i] * e2 + mb[(M_R + 9) * _RM + i] * e3
-              + mb[(M_R + 10) * _RM + i] * e4 + mb[(M_R + 11) * _RM + i] * e5)
-        ew = (mb[(M_R + 12) * _RM + i] * e0 + mb[(M_R + 13) * _RM + i] * e1
-              + mb[(M_R + 14) * _RM + i] * e2 + mb[(M_R + 15) * _RM + i] * e3
-              + mb[(M_R + 16) * _RM + i] * e4 + mb[(M_R + 17) * _RM + i] * e5)
+        en = (rb[i] * e0 + rb[1 * CHUNK + i] * e1
+              + rb[2 * CHUNK + i] * e2 + rb[3 * CHUNK + i] * e3
+              + rb[4 * CHUNK + i] * e4 + rb[5 * CHUNK + i] * e5)
+        et = (rb[6 * CHUNK + i] * e0 + rb[7 * CHUNK + i] * e1
+              + rb[8 * CHUNK + i] * e2 + rb[9 * CHUNK + i] * e3
+              + rb[10 * CHUNK + i] * e4 + rb[11 * CHUNK + i] * e5)
+        ew = (rb[12 * CHUNK + i] * e0 + rb[13 * CHUNK + i] * e1
+              + rb[14 * CHUNK + i] * e2 + rb[15 * CHUNK + i] * e3
+              + rb[16 * CHUNK + i] * e4 + rb[17 * CHUNK + i] * e5)
         hb[H_EN * _RH + i] = en
         hb[H_EN * _RH + CHUNK + i] = en
         hb[H_EV * _RH + i] = et
@@ -583,8 +622,8 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
                   with_tangent, event_mode, hexagon_wise, event_tol, wofs, oofs):
     """One step of every point, normal projection, one sub-step.
 
-    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but ``rot3[K, 18]``: the
-    first three rows of each Mandel rotation (``rot3[k, 6 a + j] = R_k[a, j]``), and no
+    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but ``rot3``: the table
+    of :func:`rotation_blocks`, and no
     ``nsub``/``literal``; ``oofs``: 0, or the offset of the mean overlap at the last
     renewal (volumetric mechanism: gradual buckling, :func:`_gradual_pass`).
     """
@@ -600,6 +639,7 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
         mb = np.zeros(_NM * _RM)
         idx = np.zeros(CHUNK, dtype=np.int64)
         live = np.empty(nk, dtype=np.int64)
+        rs = np.zeros(18 * CHUNK)
         alive = np.zeros(_CH, dtype=np.bool_)
         ec = np.zeros(6)
         sig = np.zeros(6)
@@ -616,10 +656,11 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
             for i in range(m):
                 k = live[c0 + i]
                 idx[i] = k
-                _gather(state0, sb0, p, so, k, i, hb, mb, alive, rot3)
+                _gather(state0, sb0, p, so, k, i, hb, alive)
             for i in range(m, CHUNK):  # a short last chunk: its idle lanes
                 alive[i] = False
-            _strain_pass(hb, mb, m, ec)
+            rb = _rotation_rows(rot3, live, c0, m, rs)
+            _strain_pass(hb, rb, m, ec)
             # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
             _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
             _outputs_pass(hb, CHUNK + m, kn, two_r, open_tol)
@@ -632,7 +673,7 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
             _weighted_pass(hb, mb, m, with_tangent, gradual)
             if m < CHUNK:
                 _clear_idle(mb, m)
-            _accumulate(mb, with_tangent)
+            _accumulate(mb, rb, with_tangent)
         _point_sums(mb, sig, tan, with_tangent)
         finish_point(deps, state0, state1, stress, tangent, p, ec, sig, tan, with_tangent)
 
@@ -656,6 +697,7 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
     mb = np.zeros(_NM * _RM)
     idx = np.zeros(CHUNK, dtype=np.int64)
     live = np.empty(nk, dtype=np.int64)
+    rs = np.zeros(18 * CHUNK)
     alive = np.zeros(_CH, dtype=np.bool_)
     tan = np.zeros((6, 6))
     for p in range(n):
@@ -667,7 +709,8 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
             for i in range(m):
                 k = live[c0 + i]
                 idx[i] = k
-                _gather(state, sb, p, so, k, i, hb, mb, alive, rot3)
+                _gather(state, sb, p, so, k, i, hb, alive)
+            rb = _rotation_rows(rot3, live, c0, m, rs)
             for h in range(CHUNK + m):
                 x = hb[H_D1 * _RH + h]
                 sn = 0.5 * hb[H_L2 * _RH + h] * (1.0 / x)  # as _eval_pass forms it
@@ -688,7 +731,7 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
             _weighted_pass(hb, mb, m, False, False)
             if m < CHUNK:
                 _clear_idle(mb, m)
-            _accumulate(mb, False)
+            _accumulate(mb, rb, False)
         _point_sums(mb, sig, tan, False)
         inv_vm = math.exp(state[p, 0]) / state[p, V0]
         for j in range(6):
