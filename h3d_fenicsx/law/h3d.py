@@ -114,8 +114,10 @@ class H3DMaterial(Material):
             if self.renews else "") + (
             "; mean overlap at the last renewal (1)" if self.rearranges else "")
         self._rot = oset.mandel_rotations()
-        #: Rows n n, t t, w w of the rotations in blocks (the vectorised kernel's table).
+        #: Rows n n, t t, w w of the rotations, in blocks and per meso-structure
+        #: ``[K, 18]`` (the vectorised kernel's tables).
         self._rot3 = _lanes.rotation_blocks(self._rot)
+        self._rotk = np.ascontiguousarray(self._rot[:, :3, :].reshape(k, 18))
         self._w = np.ascontiguousarray(oset.weights)
         self._dummy_tangent = np.zeros((1, 6, 6))
         self._two_r = 2.0 * params.r_g
@@ -200,7 +202,7 @@ class H3DMaterial(Material):
         if self._lanes:
             kernel = (_lanes.update_kernel_lanes_threads if self.threads
                       else _lanes.update_kernel_lanes)
-            kernel(deps, state0, stress, t, state1, self._rot3, self._w, p.kn, p.kt,
+            kernel(deps, state0, stress, t, state1, self._rot3, self._rotk, self._w, p.kn, p.kt,
                    p.tan_phi_g, self._two_r, with_tangent, self.event_mode,
                    p.buckling == "hexagon", self.event_tol, self._wofs, self._oofs)
         else:
@@ -237,7 +239,7 @@ class H3DMaterial(Material):
             raise ValueError(f"state has shape {state.shape}, expected (n, {self.state_size})")
         out = np.empty((state.shape[0], 6))
         if self._lanes or self.rearranges:  # summed as the update sums it
-            _lanes.stress_kernel_lanes(state, self._rot3, self._w, self.params.kn,
+            _lanes.stress_kernel_lanes(state, self._rot3, self._rotk, self._w, self.params.kn,
                                        self._two_r, out, self._wofs, self._oofs)
         else:
             _k.stress_kernel(state, self._rot, self._w, self.params.kn, self._two_r, out,

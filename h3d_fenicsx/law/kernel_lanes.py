@@ -512,18 +512,21 @@ def _gather(state0, sb0, p, so, k, i, hb, alive):
 
 
 @numba.njit(**_JIT_INLINE)
-def _rotation_rows(rot3, live, c0, m, rs):
+def _rotation_rows(rot3, rotk, live, c0, m, rs):
     """The rotation rows of the chunk ``live[c0:c0 + m]``, ``[18 CHUNK]`` (row 6 a + j:
-    R[a, j] of each lane). A chunk that is a whole block of the table (no buckled
-    meso-structure in it: the common case) reads the table itself; otherwise its rows
-    are gathered into the scratch ``rs``."""
+    R[a, j] of each lane). A chunk that is a whole block of the table ``rot3`` (no
+    buckled meso-structure in it: the common case before the peak) reads the table in
+    place; otherwise the rows are gathered into the scratch ``rs`` from ``rotk[K, 18]``,
+    where the 18 values of a meso-structure are adjacent (a sheared state's living
+    meso-structures are scattered over the set: one or two cache lines each instead
+    of 18)."""
     k0 = live[c0]
     if k0 % CHUNK == 0 and live[c0 + m - 1] - k0 == m - 1:
         return rot3[k0 // CHUNK]
-    for r in range(18):
-        for i in range(m):
-            k = live[c0 + i]
-            rs[r * CHUNK + i] = rot3[k // CHUNK, r * CHUNK + k % CHUNK]
+    for i in range(m):
+        k = live[c0 + i]
+        for r in range(18):
+            rs[r * CHUNK + i] = rotk[k, r]
     return rs
 
 
@@ -618,12 +621,13 @@ def _finish_chunk(state0, state1, sb0, sb1, p, so, idx, m, hb, mb, alive, weight
         mb[M_WB * _RM + i] = wk if alive_b else 0.0
 
 
-def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, mu, two_r,
+def _update_lanes(deps, state0, stress, tangent, state1, rot3, rotk, weights, kn, kt, mu, two_r,
                   with_tangent, event_mode, hexagon_wise, event_tol, wofs, oofs):
     """One step of every point, normal projection, one sub-step.
 
-    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but ``rot3``: the table
-    of :func:`rotation_blocks`, and no
+    Arguments as :func:`h3d_fenicsx.law.kernel.update_kernel`, but the rotations as
+    ``rot3`` (the table of :func:`rotation_blocks`) and ``rotk[K, 18]`` (the first
+    three rows of each, ``rotk[k, 6 a + j] = R_k[a, j]``), and no
     ``nsub``/``literal``; ``oofs``: 0, or the offset of the mean overlap at the last
     renewal (volumetric mechanism: gradual buckling, :func:`_gradual_pass`).
     """
@@ -659,7 +663,7 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, weights, kn, kt, 
                 _gather(state0, sb0, p, so, k, i, hb, alive)
             for i in range(m, CHUNK):  # a short last chunk: its idle lanes
                 alive[i] = False
-            rb = _rotation_rows(rot3, live, c0, m, rs)
+            rb = _rotation_rows(rot3, rotk, live, c0, m, rs)
             _strain_pass(hb, rb, m, ec)
             # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
             _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
@@ -684,7 +688,7 @@ update_kernel_lanes_threads = numba.njit(parallel=True, **_JIT)(
 
 
 @numba.njit(**_JIT)
-def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
+def stress_kernel_lanes(state, rot3, rotk, weights, kn, two_r, stress, wofs, oofs):
     """Stress (Mandel, tension positive) carried by ``state``, eqs. (17), (16), summed
     as :func:`update_kernel_lanes` sums it: the stress of a step's end state is the
     stress that step returned, to the bit (the angles from eq. 8 as the step formed
@@ -710,7 +714,7 @@ def stress_kernel_lanes(state, rot3, weights, kn, two_r, stress, wofs, oofs):
                 k = live[c0 + i]
                 idx[i] = k
                 _gather(state, sb, p, so, k, i, hb, alive)
-            rb = _rotation_rows(rot3, live, c0, m, rs)
+            rb = _rotation_rows(rot3, rotk, live, c0, m, rs)
             for h in range(CHUNK + m):
                 x = hb[H_D1 * _RH + h]
                 sn = 0.5 * hb[H_L2 * _RH + h] * (1.0 / x)  # as _eval_pass forms it
