@@ -12,10 +12,16 @@ expressions). The sliding hexagons are packed into a second scratch and solved o
 cone (eq. A4 with C_1) the same way.
 
 Only the living meso-structures are read and written: a buckled one costs its status
-byte (:mod:`h3d_fenicsx.law.layout`). The sums (16) and the tangent's sums run over the
-lanes as four partial sums in an order the source fixes: the result differs from a
-sequential sum at round-off level, and depends only on the point's own state, never
-on the partition, the threads or the compilation (no fast-math flag).
+byte (:mod:`h3d_fenicsx.law.layout`), and they are listed branch-free before the chunks
+are formed. The rotation rows of a chunk that is a whole block of the set (nothing
+buckled in it) are read in place from a table in blocks (:func:`rotation_blocks`).
+
+The sums (16) and the tangent's sums are *lane accumulators*: lane i of a row adds the
+terms of lane i of every chunk of the point (elementwise, so that it vectorises), and
+the lanes are added once per point as four partial sums in an order the source fixes
+(:func:`_lane_sum`). The result differs from a sequential sum at round-off level, and
+depends only on the point's own state, never on the partition, the threads or the
+compilation (no fast-math flag).
 
 Tangent. With one sub-step the start state does not depend on the increment, so the
 forward derivatives of :func:`hexagon.hex_dir` start from zero: hexagon A depends on
@@ -64,8 +70,9 @@ from h3d_fenicsx.law.layout import (
 CHUNK = 64
 _CH = 2 * CHUNK  # hexagon lanes per chunk
 #: Row strides of the scratches: a few lanes more than the lanes, so that the rows of a
-#: pass do not sit a power of two apart (which maps them onto the same cache sets and
-#: makes loads wait for unrelated stores: measured, 4K aliasing).
+#: pass do not sit a power of two apart (the same cache sets, loads that wait for
+#: unrelated stores at a 4 KiB distance). On the AMD EPYC of the report it made no
+#: difference beyond the noise; it is the safer layout on other caches.
 _RH = _CH + 8
 _RM = CHUNK + 8
 
@@ -94,7 +101,7 @@ GRADUAL_SPREAD = 0.3
 #: No fast-math flag anywhere: a reassociated sum or a fused multiply-add is the
 #: compiler's choice, which can differ between two compilations of the same source (a
 #: cached kernel and one compiled in the process gave tangents 1e-17 of their norm
-#: apart); the partial sums of :func:`_dot3` are in an order the source fixes.
+#: apart); the sums of :func:`_lane_sum` are in an order the source fixes.
 
 
 @numba.njit(**_JIT_INLINE)
