@@ -563,6 +563,20 @@ def _living(sb, p, so, nk, out):
 
 
 @numba.njit(**_JIT_INLINE)
+def _form_chunk(state, sb, p, so, live, c0, m, idx, hb, alive, rot3, rotk, rs):
+    """The chunk of the living meso-structures ``live[c0:c0 + m]`` of point p: their
+    indices into ``idx``, their records into the lanes (a short last chunk's idle lanes
+    not alive); returns its rotation rows (:func:`_rotation_rows`)."""
+    for i in range(m):
+        k = live[c0 + i]
+        idx[i] = k
+        _gather(state, sb, p, so, k, i, hb, alive)
+    for i in range(m, CHUNK):
+        alive[i] = False
+    return _rotation_rows(rot3, rotk, live, c0, m, rs)
+
+
+@numba.njit(**_JIT_INLINE)
 def _strain_pass(hb, rb, m, ec):
     """Local normal strains of the chunk's lanes, E_a = R[a, :] ec (compression +):
     E_n for both hexagons, E_t for A, E_w for B."""
@@ -664,13 +678,7 @@ def _update_lanes(deps, state0, stress, tangent, state1, rot3, rotk, weights, kn
         nl = _living(sb0, p, so, nk, live)
         for c0 in range(0, nl, CHUNK):
             m = min(CHUNK, nl - c0)
-            for i in range(m):
-                k = live[c0 + i]
-                idx[i] = k
-                _gather(state0, sb0, p, so, k, i, hb, alive)
-            for i in range(m, CHUNK):  # a short last chunk: its idle lanes
-                alive[i] = False
-            rb = _rotation_rows(rot3, rotk, live, c0, m, rs)
+            rb = _form_chunk(state0, sb0, p, so, live, c0, m, idx, hb, alive, rot3, rotk, rs)
             _strain_pass(hb, rb, m, ec)
             # lanes [0, m) hexagons A, [CHUNK, CHUNK + m) hexagons B
             _solve_lanes(hb, zb, CHUNK + m, alive, kn, kt, mu, two_r)
@@ -717,11 +725,7 @@ def stress_kernel_lanes(state, rot3, rotk, weights, kn, two_r, stress, wofs, oof
         nl = _living(sb, p, so, nk, live)
         for c0 in range(0, nl, CHUNK):
             m = min(CHUNK, nl - c0)
-            for i in range(m):
-                k = live[c0 + i]
-                idx[i] = k
-                _gather(state, sb, p, so, k, i, hb, alive)
-            rb = _rotation_rows(rot3, rotk, live, c0, m, rs)
+            rb = _form_chunk(state, sb, p, so, live, c0, m, idx, hb, alive, rot3, rotk, rs)
             for h in range(CHUNK + m):
                 x = hb[H_D1 * _RH + h]
                 sn = 0.5 * hb[H_L2 * _RH + h] * (1.0 / x)  # as _eval_pass forms it
