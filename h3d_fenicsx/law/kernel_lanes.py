@@ -185,13 +185,17 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
 def _attention_pass(hb, nh, kn, mu, two_r):
     """``H_ATT``: the lanes the elastic passes cannot finish (the geometric limit,
     Newton not converged, or the Coulomb check violated on the trial), so that the
-    scalar loop of :func:`_solve_lanes` skips the others at the cost of one test."""
+    scalar loop of :func:`_solve_lanes` skips the others at the cost of one test; returns
+    their number (idle lanes included), so that a chunk with none skips the loop."""
     tol = BALANCE_TOL * two_r
+    n = 0
     for h in range(nh):
         att = ((hb[H_BAD * _RH + h] != 0.0) | (not abs(hb[H_DX * _RH + h]) <= tol)
                | (abs(hb[H_TN * _RH + h]) > mu * kn * (two_r - hb[H_X * _RH + h])))
         hb[H_ATT * _RH + h] = 1.0 if att else 0.0
         hb[H_SLIDE * _RH + h] = 0.0
+        n += np.int64(att)
+    return n
 
 
 @numba.njit(**_JIT_INLINE)
@@ -224,7 +228,8 @@ def _solve_lanes(hb, zb, nh, alive, kn, kt, mu, two_r):
     _start_pass(hb, nh, kn, kt, mu, two_r)
     _eval_pass(hb, nh, kn, kt, mu, two_r, False, True)
     _eval_pass(hb, nh, kn, kt, mu, two_r, False, False)
-    _attention_pass(hb, nh, kn, mu, two_r)
+    if _attention_pass(hb, nh, kn, mu, two_r) == 0:
+        return  # every lane elastic and converged: the common case before the peak
     ns = 0
     for h in range(nh):
         if hb[H_ATT * _RH + h] == 0.0 or not alive[h]:
@@ -350,22 +355,40 @@ def _accumulate(mb, rb, with_tangent):
     if not with_tangent:
         return
     # d sigma / d ec = R^T G R: per lane H[., q] = G R[., q], then R[., j] . H[., q]
-    # (g12, g21 are zero unless buckling is gradual)
-    for q in range(6):
+    # (g12, g21 are zero unless buckling is gradual). Three columns q at a time: the
+    # rows R[., j] are loaded once for the three (the pass is bound by its loads).
+    for q in range(0, 6, 3):
         for i in range(CHUNK):
-            r0 = rb[q * CHUNK + i]
-            r1 = rb[(6 + q) * CHUNK + i]
-            r2 = rb[(12 + q) * CHUNK + i]
-            h0 = (mb[M_G * _RM + i] * r0 + mb[(M_G + 1) * _RM + i] * r1
-                  + mb[(M_G + 2) * _RM + i] * r2)
-            h1 = (mb[(M_G + 3) * _RM + i] * r0 + mb[(M_G + 4) * _RM + i] * r1
-                  + mb[M_G12 * _RM + i] * r2)
-            h2 = (mb[(M_G + 5) * _RM + i] * r0 + mb[(M_G + 6) * _RM + i] * r2
-                  + mb[M_G21 * _RM + i] * r1)
+            g00 = mb[M_G * _RM + i]
+            g01 = mb[(M_G + 1) * _RM + i]
+            g02 = mb[(M_G + 2) * _RM + i]
+            g10 = mb[(M_G + 3) * _RM + i]
+            g11 = mb[(M_G + 4) * _RM + i]
+            g12 = mb[M_G12 * _RM + i]
+            g20 = mb[(M_G + 5) * _RM + i]
+            g21 = mb[M_G21 * _RM + i]
+            g22 = mb[(M_G + 6) * _RM + i]
+            h0, h1, h2 = _g_times(g00, g01, g02, g10, g11, g12, g20, g21, g22, rb, q, i)
+            k0, k1, k2 = _g_times(g00, g01, g02, g10, g11, g12, g20, g21, g22, rb, q + 1, i)
+            m0, m1, m2 = _g_times(g00, g01, g02, g10, g11, g12, g20, g21, g22, rb, q + 2, i)
             for j in range(6):
-                mb[(M_AT + 6 * j + q) * _RM + i] += (rb[j * CHUNK + i] * h0
-                                                       + rb[(6 + j) * CHUNK + i] * h1
-                                                       + rb[(12 + j) * CHUNK + i] * h2)
+                a0 = rb[j * CHUNK + i]
+                a1 = rb[(6 + j) * CHUNK + i]
+                a2 = rb[(12 + j) * CHUNK + i]
+                o = (M_AT + 6 * j + q) * _RM + i
+                mb[o] += a0 * h0 + a1 * h1 + a2 * h2
+                mb[o + _RM] += a0 * k0 + a1 * k1 + a2 * k2
+                mb[o + 2 * _RM] += a0 * m0 + a1 * m1 + a2 * m2
+
+
+@numba.njit(**_JIT_INLINE)
+def _g_times(g00, g01, g02, g10, g11, g12, g20, g21, g22, rb, q, i):
+    """Column q of G R for lane i (the products in the order of the tangent's sums)."""
+    r0 = rb[q * CHUNK + i]
+    r1 = rb[(6 + q) * CHUNK + i]
+    r2 = rb[(12 + q) * CHUNK + i]
+    return (g00 * r0 + g01 * r1 + g02 * r2, g10 * r0 + g11 * r1 + g12 * r2,
+            g20 * r0 + g22 * r2 + g21 * r1)
 
 
 @numba.njit(**_JIT_INLINE)
