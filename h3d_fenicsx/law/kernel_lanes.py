@@ -136,6 +136,17 @@ def _slide_predictor_pass(hb, nh, kn, kt, mu, two_r):
 
 
 @numba.njit(**_JIT_INLINE)
+def _put_iterate(hb, h, sn, cn, tn, txc, rxc):
+    """The values at a Newton iterate x of lane h (hexagon.balance's outputs), which
+    the outputs and the tangent read: s', c', T1', c' dT1'/dx, c' dR/dx."""
+    hb[H_SN * _RH + h] = sn
+    hb[H_CN * _RH + h] = cn
+    hb[H_TN * _RH + h] = tn
+    hb[H_TXC * _RH + h] = txc
+    hb[H_RXC * _RH + h] = rxc
+
+
+@numba.njit(**_JIT_INLINE)
 def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
     """One Newton evaluation of the balance row (9c) on every lane (hexagon.balance,
     branch-free: the geometric limit s' >= 1 only sets H_BAD). With ``correct`` the
@@ -174,11 +185,7 @@ def _eval_pass(hb, nh, kn, kt, mu, two_r, slide, correct):
             hb[H_X * _RH + h] = x + dx if abs(dx) > tol else x
         else:
             hb[H_DX * _RH + h] = dx
-            hb[H_SN * _RH + h] = sn
-            hb[H_CN * _RH + h] = cn
-            hb[H_TN * _RH + h] = tn
-            hb[H_TXC * _RH + h] = txc
-            hb[H_RXC * _RH + h] = rxc
+            _put_iterate(hb, h, sn, cn, tn, txc, rxc)
 
 
 @numba.njit(**_JIT_INLINE)
@@ -207,11 +214,7 @@ def _scalar_redo(hb, h, kn, kt, mu, two_r):
         l1, l2, hb[H_DL1 * _RH + h], hb[H_DL2 * _RH + h], hb[H_D1 * _RH + h],
         hb[H_S * _RH + h], hb[H_C * _RH + h], hb[H_T1 * _RH + h], kn, kt, mu, two_r)
     hb[H_X * _RH + h] = x
-    hb[H_SN * _RH + h] = sn
-    hb[H_CN * _RH + h] = cn
-    hb[H_TN * _RH + h] = tn
-    hb[H_TXC * _RH + h] = txc
-    hb[H_RXC * _RH + h] = rxc
+    _put_iterate(hb, h, sn, cn, tn, txc, rxc)
     hb[H_SLIDE * _RH + h] = 1.0 if slide else 0.0
     hb[H_BAD * _RH + h] = 1.0 if bad else 0.0
 
